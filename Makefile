@@ -1,0 +1,30 @@
+# `make demo` and `make test` work on a fresh machine with only Python 3.11 and make.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo test test-slow lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): $(BIN)/python pyproject.toml
+	$(BIN)/python -m pip install --quiet -e ".[render,dev]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(BIN)/tsymp demo --out runs/demo
+
+test: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q
+
+test-slow: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m slow
+
+lint: $(STAMP)
+	$(BIN)/ruff check tsymp_env planners tests benchmarks examples
+
+clean:
+	rm -rf $(VENV) runs .pytest_cache

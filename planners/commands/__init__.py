@@ -1,0 +1,1 @@
+"""Sub-commands of the ``tsymp`` CLI (see :mod:`planners.cli`)."""
