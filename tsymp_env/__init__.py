@@ -2,20 +2,32 @@
 
 The scenario model, dynamics, geometry and metrics here are used unchanged by
 the planners in :mod:`planners`.
+
+Importing the package registers the environment as ``"tsymp/DroneSwarm-v0"`` in
+PettingZoo's parallel registry (``pettingzoo.make("parallel", "tsymp/DroneSwarm-v0",
+scenario="maze")``) and its centralised view under the same id in Gymnasium's
+registry (``gymnasium.make("tsymp/DroneSwarm-v0", scenario="maze")``).
 """
 
 from tsymp_env.builtins import BUILTIN_SCENARIOS, make_scenario
+from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.geometry import Geometry
+from tsymp_env.registration import ENV_ID, register_envs
 from tsymp_env.scenario import Box, Circle, Scenario, Segment, load_scenario, save_scenario
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "ENV_ID",
     "Box",
     "Circle",
+    "DroneSwarmEnv",
     "Geometry",
     "Scenario",
     "Segment",
     "load_scenario",
     "make_scenario",
+    "register_envs",
     "save_scenario",
 ]
+
+register_envs()

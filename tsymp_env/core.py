@@ -1,0 +1,307 @@
+"""The pure core of the drone-swarm environment: one step of physics, observations, rewards.
+
+:class:`SwarmCore` is static configuration (a frozen dataclass built from a
+:class:`~tsymp_env.scenario.Scenario`); its methods :meth:`SwarmCore.reset` and
+:meth:`SwarmCore.step` are pure functions of the runtime :class:`EnvState` and work
+under ``jax.jit``, ``jax.vmap`` and ``jax.lax.scan``. The PettingZoo shell
+(:mod:`tsymp_env.env`), the Gymnasium view (:mod:`tsymp_env.gym_env`) and the batched
+core (:mod:`tsymp_env.batch`) all call exactly these functions, which in turn use the
+shared :func:`~tsymp_env.dynamics.rk4_step` and the clearances of
+:mod:`tsymp_env.geometry` (the planners' constraint functions).
+
+Observation of drone i (dim d, K neighbours), ``obs_dim = 4 d + 2 + 2 d K``:
+
+=====================================  ===============================================
+index range                            content
+=====================================  ===============================================
+``[0, d)``                             own position w_i
+``[d, 2d)``                            own velocity v_i
+``[2d, 3d)``                           goal minus position g_i - w_i
+``[3d]``                               time remaining over horizon (T - t) / T
+``[3d+1+2dk, 3d+1+2dk+d)``             k-th nearest live drone's position minus own
+``[3d+1+2dk+d, 3d+1+2d(k+1))``         k-th nearest live drone's velocity minus own
+``[3d+1+2dK]``                         clearance to the nearest obstacle or wall
+``[3d+2+2dK, 4d+2+2dK)``               unit direction towards that obstacle or wall
+=====================================  ===============================================
+
+Neighbours are sorted nearest first (k = 0 .. K-1) and zero-padded when fewer than K
+other drones are alive. Every entry is clipped to the finite bounds of
+:meth:`SwarmCore.observation_bounds` (so a clearance of +inf, when there is no obstacle
+and no wall, reads as the upper bound).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from tsymp_env.dynamics import rk4_step
+from tsymp_env.geometry import Geometry, nearest_obstacle, pair_clearance_matrix
+from tsymp_env.scenario import Box, Circle, Scenario
+
+__all__ = ["EnvState", "StepOutput", "SwarmCore"]
+
+
+class EnvState(NamedTuple):
+    """Runtime state of one episode (a pytree).
+
+    Attributes:
+        positions: Drone centres w, shape (n_agents, dim).
+        velocities: Drone velocities v, shape (n_agents, dim).
+        step: Steps taken so far, int32 scalar; the time is ``step * dt``.
+        alive: Which drones are still in the episode, bool (n_agents,).
+        running_cost: Each drone's running cost int 1/2|u|^2 + 1/2 c|v|^2 dt so far,
+            shape (n_agents,).
+    """
+
+    positions: Any
+    velocities: Any
+    step: Any
+    alive: Any
+    running_cost: Any
+
+
+class StepOutput(NamedTuple):
+    """What one step returns besides the new state (per drone, shape (n_agents, ...)).
+
+    Attributes:
+        obs: Observations, float32 (n_agents, obs_dim).
+        reward: Rewards of this step (0 for drones that had already left).
+        clearance: Smallest clearance to any live drone, obstacle or wall.
+        collided: Clearance < 0 (only for drones alive during the step).
+        goal_distance: |w_i - g_i|.
+        terminated: The drone left the episode by collision at this step.
+        truncated: The drone reached `max_steps` at this step.
+    """
+
+    obs: Any
+    reward: Any
+    clearance: Any
+    collided: Any
+    goal_distance: Any
+    terminated: Any
+    truncated: Any
+
+
+def _scene_extent(scenario: Scenario) -> float:
+    """Largest absolute coordinate of the starts, goals, room and obstacles."""
+    points = [scenario.starts, scenario.goals]
+    if scenario.room is not None:
+        points.append(scenario.room.T)
+    for o in scenario.obstacles:
+        if isinstance(o, Circle):
+            points.append(np.stack([o.center - o.radius, o.center + o.radius]))
+        elif isinstance(o, Box):
+            points.append(np.stack([o.low, o.high]))
+        else:
+            points.append(np.stack([o.start, o.end]) + np.array([[-1.0], [1.0]]) * o.half_width)
+    return float(max(np.max(np.abs(p)) for p in points))
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class SwarmCore:
+    """Static configuration and the pure step of the drone-swarm environment.
+
+    Build it with :meth:`from_scenario`. `reset` and `step` are pure (the scenario's
+    arrays are constants inside them).
+
+    Args:
+        scenario: The scenario.
+        dt: Step length.
+        n_substeps: RK4 substeps per step.
+        max_steps: Steps per episode (truncation).
+        n_neighbours: K, neighbours in each observation.
+        terminate_on_collision: A colliding drone leaves the episode.
+        wind: Constant acceleration added to every drone, shape (dim,).
+        action_noise: Standard deviation of the Gaussian noise added to each applied
+            acceleration component (only used for the observation bounds here; the
+            noise itself is an input of `step`).
+        control_weight: Weight of the running cost in the reward.
+        collision_penalty: Penalty per step in collision.
+        terminal_position_weight: Weight of |w - g|^2 at a drone's last step.
+        terminal_velocity_weight: Weight of |v - v_g|^2 at a drone's last step.
+    """
+
+    scenario: Scenario
+    dt: float
+    n_substeps: int
+    max_steps: int
+    n_neighbours: int
+    terminate_on_collision: bool
+    wind: np.ndarray
+    action_noise: float
+    control_weight: float
+    collision_penalty: float
+    terminal_position_weight: float
+    terminal_velocity_weight: float
+
+    @property
+    def n_agents(self) -> int:
+        return self.scenario.n_agents
+
+    @property
+    def dim(self) -> int:
+        return self.scenario.dim
+
+    @property
+    def obs_dim(self) -> int:
+        """4 dim + 2 + 2 dim K."""
+        d = self.dim
+        return 4 * d + 2 + 2 * d * self.n_neighbours
+
+    @property
+    def geometry(self) -> Geometry:
+        return self.scenario.geometry()
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite (low, high) of one observation, float32 (obs_dim,).
+
+        Drones move with |u| <= max_acceleration + |wind| (+ 10 noise standard
+        deviations) from the start velocities, drag only slowing them, for at most
+        ``max_steps * dt``: V and P below bound speed and position, and so every entry.
+        """
+        s, d, K = self.scenario, self.dim, self.n_neighbours
+        t_end = self.max_steps * self.dt
+        accel = s.max_acceleration + float(np.max(np.abs(self.wind))) + 10.0 * self.action_noise
+        extent = _scene_extent(s)
+        V = float(np.max(np.abs(s.start_velocities))) + accel * t_end
+        P = extent + V * t_end
+        C = 2.0 * P + 2.0 * extent + s.radius
+        T = s.horizon
+        high = np.concatenate([np.full(d, P), np.full(d, V), np.full(d, extent + P), [1.0],
+                               np.tile(np.r_[np.full(d, 2 * P), np.full(d, 2 * V)], K),
+                               [C], np.ones(d)])
+        low = -high
+        low[3 * d] = (T - t_end) / T
+        low[3 * d + 1 + 2 * d * K] = -C
+        return low.astype(np.float32), high.astype(np.float32)
+
+    # ----------------------------------------------------------------- pure part
+    def reset(self, positions: jax.Array, velocities: jax.Array) -> tuple[EnvState, StepOutput]:
+        """The state at t = 0 and its observations (rewards zero).
+
+        Args:
+            positions: Start positions, shape (n_agents, dim).
+            velocities: Start velocities, shape (n_agents, dim).
+        """
+        m = self.n_agents
+        positions = jnp.asarray(positions)
+        velocities = jnp.asarray(velocities, dtype=positions.dtype)
+        state = EnvState(positions=positions, velocities=velocities,
+                         step=jnp.zeros((), jnp.int32), alive=jnp.ones(m, bool),
+                         running_cost=jnp.zeros(m, positions.dtype))
+        obs, clearance, goal_distance = self._observe(positions, velocities, state.alive,
+                                                      state.step)
+        false = jnp.zeros(m, bool)
+        return state, StepOutput(obs=obs, reward=jnp.zeros(m, positions.dtype),
+                                 clearance=clearance, collided=false,
+                                 goal_distance=goal_distance, terminated=false, truncated=false)
+
+    def step(self, state: EnvState, controls: jax.Array,
+             noise: jax.Array | None = None) -> tuple[EnvState, StepOutput]:
+        """Advances every live drone by `dt`.
+
+        Args:
+            state: Current state.
+            controls: Commanded accelerations u, shape (n_agents, dim); clipped to
+                [-max_acceleration, max_acceleration]; ignored for drones that left.
+            noise: Acceleration noise added to the applied acceleration, shape
+                (n_agents, dim), or None for none.
+
+        Returns:
+            (new state, step output).
+        """
+        s = self.scenario
+        dtype = state.positions.dtype
+        alive = state.alive
+        live = alive[:, None]
+        u = jnp.where(live, jnp.clip(jnp.asarray(controls, dtype), -s.max_acceleration,
+                                     s.max_acceleration), 0.0)
+        applied = u + jnp.asarray(self.wind, dtype)
+        if noise is not None:
+            applied = applied + jnp.asarray(noise, dtype)
+        w, v = rk4_step(state.positions, state.velocities, applied, self.dt, s.drag,
+                        self.n_substeps)
+        w = jnp.where(live, w, state.positions)  # drones that left stay where they stopped
+        v = jnp.where(live, v, 0.0)
+        step = state.step + 1
+        obs, clearance, goal_distance = self._observe(w, v, alive, step)
+
+        # Running cost: u is held over the step (exact); |v|^2 by the trapezoid rule.
+        rate = 0.5 * jnp.sum(u * u, -1) + 0.25 * s.velocity_cost * (
+            jnp.sum(state.velocities**2, -1) + jnp.sum(v * v, -1))
+        cost = jnp.where(alive, rate * self.dt, 0.0)
+        collided = alive & (clearance < 0)
+        terminated = collided if self.terminate_on_collision else jnp.zeros_like(collided)
+        truncated = alive & (step >= self.max_steps)
+        last = terminated | truncated
+        terminal = (self.terminal_position_weight * jnp.sum((w - s.goals) ** 2, -1)
+                    + self.terminal_velocity_weight * jnp.sum((v - s.goal_velocities) ** 2, -1))
+        reward = (-self.control_weight * cost - self.collision_penalty * collided
+                  - jnp.where(last, terminal, 0.0))
+        reward = jnp.where(alive, reward, 0.0)
+        new_state = EnvState(positions=w, velocities=v, step=step, alive=alive & ~terminated,
+                             running_cost=state.running_cost + cost)
+        return new_state, StepOutput(obs=obs, reward=reward, clearance=clearance,
+                                     collided=collided, goal_distance=goal_distance,
+                                     terminated=terminated, truncated=truncated)
+
+    def _observe(self, w: jax.Array, v: jax.Array, alive: jax.Array,
+                 step: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """(observations float32 (M, obs_dim), clearances (M,), goal distances (M,))."""
+        s, m, d, K = self.scenario, self.n_agents, self.dim, self.n_neighbours
+        geometry = self.geometry
+        others = alive[None, :] & ~jnp.eye(m, dtype=bool)  # (M, M): j is a live other drone
+        pairs = jnp.where(others, pair_clearance_matrix(w, s.radius), jnp.inf)
+        obstacle, direction = nearest_obstacle(w, geometry, s.radius)
+        clearance = jnp.minimum(jnp.min(pairs, axis=-1), obstacle) if m > 1 else obstacle
+        goal = jnp.asarray(s.goals, w.dtype)
+        t = step.astype(w.dtype) * self.dt
+        time_left = jnp.full((m, 1), (s.horizon - t) / s.horizon, w.dtype)
+        parts = [w, v, goal - w, time_left]
+        k = min(K, m - 1)
+        if k > 0:
+            _, idx = jax.lax.top_k(-pairs, k)  # nearest first; +inf (absent) sorts last
+            valid = jnp.take_along_axis(others, idx, axis=-1)[..., None]
+            rel_w = jnp.where(valid, w[idx] - w[:, None, :], 0.0)
+            rel_v = jnp.where(valid, v[idx] - v[:, None, :], 0.0)
+            nbr = jnp.concatenate([rel_w, rel_v], axis=-1).reshape(m, 2 * d * k)
+            parts.append(nbr)
+        if K > k:
+            parts.append(jnp.zeros((m, 2 * d * (K - k)), w.dtype))
+        parts += [obstacle[:, None], direction]
+        obs = jnp.concatenate(parts, axis=-1).astype(jnp.float32)
+        low, high = self.observation_bounds()
+        obs = jnp.clip(obs, low, high)
+        return obs, clearance, jnp.sqrt(jnp.sum((w - goal) ** 2, -1))
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, *, dt: float, n_substeps: int, max_steps: int,
+                      n_neighbours: int, terminate_on_collision: bool = False,
+                      wind: Any = None, action_noise: float = 0.0,
+                      control_weight: float = 1.0, collision_penalty: float = 1.0,
+                      terminal_position_weight: float = 10.0,
+                      terminal_velocity_weight: float = 1.0) -> SwarmCore:
+        """A core for `scenario` (arguments validated by the caller, see `DroneSwarmEnv`)."""
+        wind = np.zeros(scenario.dim) if wind is None else np.asarray(wind, np.float64)
+        return cls(scenario=scenario, dt=float(dt), n_substeps=int(n_substeps),
+                   max_steps=int(max_steps), n_neighbours=int(n_neighbours),
+                   terminate_on_collision=bool(terminate_on_collision), wind=wind,
+                   action_noise=float(action_noise), control_weight=float(control_weight),
+                   collision_penalty=float(collision_penalty),
+                   terminal_position_weight=float(terminal_position_weight),
+                   terminal_velocity_weight=float(terminal_velocity_weight))
+
+
+def steps_to_horizon(horizon: float, dt: float) -> int:
+    """Number of steps of length `dt` in [0, T]; raises unless `dt` divides T."""
+    n = round(horizon / dt)
+    if n < 1 or not math.isclose(n * dt, horizon, rel_tol=1e-9, abs_tol=0.0):
+        raise ValueError(f"`dt` must divide the horizon T = {horizon} into whole steps, "
+                         f"got dt={dt!r} (T / dt = {horizon / dt:.6g})")
+    return int(n)

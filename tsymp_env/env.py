@@ -1,0 +1,458 @@
+"""`DroneSwarmEnv`: the PettingZoo parallel shell around the pure core (`tsymp_env.core`)."""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from typing import Any
+
+import gymnasium
+import jax
+import jax.numpy as jnp
+import numpy as np
+from gymnasium.utils import EzPickle, seeding
+from pettingzoo import ParallelEnv
+
+from tsymp_env.builtins import make_scenario
+from tsymp_env.core import EnvState, SwarmCore, steps_to_horizon
+from tsymp_env.scenario import Scenario
+
+__all__ = ["DroneSwarmEnv"]
+
+_ON_COLLISION = ("continue", "terminate")
+# Columns of the packed per-drone output of one jitted call, after the observation.
+_REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC = range(7)
+
+
+def _check_number(value: Any, name: str, *, minimum: float = 0.0, strict: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"`{name}` must be a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value) or value < minimum or (strict and value == minimum):
+        raise ValueError(f"`{name}` must be a finite number {'>' if strict else '>='} {minimum}, "
+                         f"got {value!r}")
+    return value
+
+
+def _check_int(value: Any, name: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"`{name}` must be an int >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class DroneSwarmEnv(ParallelEnv, EzPickle):
+    """Point-mass drones with quadratic drag fly from their starts to their goals.
+
+    ## Description
+
+    M drones (agents ``drone_0 ... drone_{M-1}``) of radius C_d move in 2-D or 3-D
+    according to a :class:`~tsymp_env.scenario.Scenario` (a built-in such as
+    ``"room_swap"``, ``"maze"`` or ``"swarm3d"``, or a JSON file). Each drone has a
+    position w and a velocity v with dynamics w' = v, v' = u + wind + noise - k v|v|
+    (|v| componentwise), integrated by RK4 over a zero-order-hold control
+    (:func:`tsymp_env.dynamics.rk4_step`). Collisions with other drones, obstacles
+    and walls are checked with the signed clearances of :mod:`tsymp_env.geometry`,
+    the same functions the planners use as constraints. Drones do not bounce: a
+    collision is penalised (and, with ``on_collision="terminate"``, ends that drone's
+    episode), so a planner's controls apply unchanged.
+
+    One jitted call per step computes physics, observations and rewards together
+    (:meth:`tsymp_env.core.SwarmCore.step`); the same pure step runs batched in
+    :mod:`tsymp_env.batch`.
+
+    ## Action Space
+
+    Per agent ``Box(-a_max, a_max, (dim,), float32)`` with a_max the scenario's
+    ``max_acceleration``: the commanded acceleration u in physical units. Finite
+    out-of-range actions are clipped to the box; NaN or inf actions, wrong shapes,
+    unknown or departed agents and missing live agents raise.
+
+    ## Observation Space
+
+    Per agent ``Box(low, high, (obs_dim,), float32)``, obs_dim = 4 d + 2 + 2 d K
+    (d = dim, K = ``neighbours``); 2-D with K = 4: 26, 3-D with K = 4: 38.
+
+    =================================  ==================================================
+    index range                        observation
+    =================================  ==================================================
+    ``[0, d)``                         own position w_i
+    ``[d, 2d)``                        own velocity v_i
+    ``[2d, 3d)``                       goal minus position g_i - w_i
+    ``[3d]``                           time remaining over horizon (T - t) / T
+    ``[3d+1+2dk, 3d+1+2dk+d)``         k-th nearest live drone's position minus own
+    ``[3d+1+2dk+d, 3d+1+2d(k+1))``     k-th nearest live drone's velocity minus own
+    ``[3d+1+2dK]``                     clearance to the nearest obstacle or wall
+    ``[3d+2+2dK, 4d+2+2dK)``           unit direction towards that obstacle or wall
+    =================================  ==================================================
+
+    Neighbours k = 0 .. K-1 are sorted nearest first and zero-padded when fewer than K
+    other drones are alive. The bounds are finite and derived from the scenario
+    (speed <= |v_0| + (a_max + |wind| + 10 noise std) t_end, positions accordingly);
+    entries are clipped to them, so a clearance of +inf (no obstacle and no wall)
+    reads as the upper bound and the direction is zero. Each step returns fresh
+    arrays.
+
+    ``state()`` is the global state, float64 of size 2 M d + 1:
+
+    =====================  ===============================================
+    index range            state
+    =====================  ===============================================
+    ``[0, M d)``           positions, agent-major (w_0, w_1, ...)
+    ``[M d, 2 M d)``       velocities, agent-major
+    ``[2 M d]``            time t
+    =====================  ===============================================
+
+    ## Rewards
+
+    Per agent per step (u the clipped commanded action, without wind or noise)::
+
+        r = -control_weight * (1/2 |u|^2 + 1/2 c (|v_t|^2 + |v_{t+dt}|^2) / 2) dt
+            - collision_penalty * [clearance < 0]
+            - [last step] * (terminal_position_weight * |w - g|^2
+                             + terminal_velocity_weight * |v - v_g|^2)
+
+    with c the scenario's ``velocity_cost`` and the clearance the smallest signed
+    clearance to any live drone, obstacle or wall after the step. An agent's last step
+    is the one that truncates it (at ``max_steps``) or terminates it (collision with
+    ``on_collision="terminate"``), so crashing early never avoids the terminal term.
+    With the defaults the summed rewards are minus the running cost of the
+    optimal-control problem minus the penalties.
+
+    ``infos[agent]`` holds ``clearance``, ``collided``, ``goal_distance``,
+    ``running_cost`` (the agent's int 1/2|u|^2 + 1/2 c|v|^2 dt so far, unweighted)
+    and ``episode_running_cost`` (the sum of it over all drones, the episode's
+    running cost).
+
+    ## Starting State
+
+    Positions are the scenario's starts, each perturbed uniformly inside a ball of
+    radius ``start_jitter`` (default 0); velocities are the start velocities; t = 0.
+    Jitter and action noise are drawn from the generator seeded by
+    ``reset(seed=...)``, so equal seeds give bit-for-bit equal rollouts.
+
+    ## Episode End
+
+    - Truncation: after ``max_steps`` steps (default ``n_steps`` = T / dt, so t = T),
+      every remaining agent is truncated.
+    - Termination: with ``on_collision="terminate"``, an agent whose clearance is
+      negative after a step is terminated and leaves ``agents``; it stays frozen
+      where it stopped and no longer counts as an obstacle or neighbour.
+    - ``step`` before ``reset`` or after every agent has left raises ``RuntimeError``.
+
+    ## Arguments
+
+    - ``scenario``: a :class:`Scenario`, a built-in name or a JSON file path
+      (passed to :func:`tsymp_env.make_scenario`).
+    - ``dt``: step length, default T / 200; must divide T.
+    - ``n_substeps``: RK4 substeps per step (default 1).
+    - ``render_mode``: ``None``, ``"human"`` or ``"rgb_array"``.
+    - ``on_collision``: ``"continue"`` (default) or ``"terminate"``.
+    - ``action_noise``: standard deviation of Gaussian noise added to each applied
+      acceleration component per step (physical units, default 0).
+    - ``wind``: constant acceleration, shape (dim,), added to every drone (default 0).
+    - ``start_jitter``: radius of the uniform start perturbation (default 0).
+    - ``neighbours``: K, nearest drones observed (default 4).
+    - ``max_steps``: steps per episode (default ``n_steps``).
+    - ``control_weight``: weight of the running cost (default 1.0).
+    - ``collision_penalty``: penalty per step in collision (default 1.0).
+    - ``terminal_position_weight``: weight of |w - g|^2 at the last step (default 10.0).
+    - ``terminal_velocity_weight``: weight of |v - v_g|^2 at the last step (default 1.0).
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {"name": "drone_swarm_v0", "render_modes": ["human", "rgb_array"],
+                "render_fps": 20, "is_parallelizable": True}
+
+    def __init__(self, scenario: Scenario | str | os.PathLike[str] = "room_swap", *,
+                 dt: float | None = None, n_substeps: int = 1, render_mode: str | None = None,
+                 on_collision: str = "continue", action_noise: float = 0.0,
+                 wind: Any = None, start_jitter: float = 0.0, neighbours: int = 4,
+                 max_steps: int | None = None, control_weight: float = 1.0,
+                 collision_penalty: float = 1.0, terminal_position_weight: float = 10.0,
+                 terminal_velocity_weight: float = 1.0) -> None:
+        EzPickle.__init__(self, scenario, dt=dt, n_substeps=n_substeps, render_mode=render_mode,
+                          on_collision=on_collision, action_noise=action_noise, wind=wind,
+                          start_jitter=start_jitter, neighbours=neighbours, max_steps=max_steps,
+                          control_weight=control_weight, collision_penalty=collision_penalty,
+                          terminal_position_weight=terminal_position_weight,
+                          terminal_velocity_weight=terminal_velocity_weight)
+        if not isinstance(scenario, Scenario):
+            if not isinstance(scenario, (str, os.PathLike)):
+                raise TypeError(f"`scenario` must be a Scenario, a built-in name or a JSON path, "
+                                f"got {scenario!r}")
+            scenario = make_scenario(scenario)
+        self.scenario: Scenario = scenario
+        T = scenario.horizon
+        self.dt = T / 200 if dt is None else _check_number(dt, "dt", strict=True)
+        self.n_steps = steps_to_horizon(T, self.dt)
+        n_substeps = _check_int(n_substeps, "n_substeps", 1)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"`render_mode` must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        if on_collision not in _ON_COLLISION:
+            raise ValueError(f"`on_collision` must be one of {list(_ON_COLLISION)}, "
+                             f"got {on_collision!r}")
+        self.on_collision = on_collision
+        self.action_noise = _check_number(action_noise, "action_noise")
+        if wind is None:
+            wind = np.zeros(scenario.dim)
+        try:
+            wind = np.array(wind, dtype=np.float64)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"`wind` must be a numeric vector of shape ({scenario.dim},), "
+                             f"got {wind!r}") from err
+        if wind.shape != (scenario.dim,) or not np.all(np.isfinite(wind)):
+            raise ValueError(f"`wind` must be a finite vector of shape ({scenario.dim},), "
+                             f"got {wind.tolist()!r}")
+        self.wind = wind
+        self.start_jitter = _check_number(start_jitter, "start_jitter")
+        self.neighbours = _check_int(neighbours, "neighbours", 0)
+        self.max_steps = self.n_steps if max_steps is None else _check_int(max_steps,
+                                                                           "max_steps", 1)
+        self._core = SwarmCore.from_scenario(
+            scenario, dt=self.dt, n_substeps=n_substeps, max_steps=self.max_steps,
+            n_neighbours=self.neighbours, terminate_on_collision=on_collision == "terminate",
+            wind=wind, action_noise=self.action_noise,
+            control_weight=_check_number(control_weight, "control_weight"),
+            collision_penalty=_check_number(collision_penalty, "collision_penalty"),
+            terminal_position_weight=_check_number(terminal_position_weight,
+                                                   "terminal_position_weight"),
+            terminal_velocity_weight=_check_number(terminal_velocity_weight,
+                                                   "terminal_velocity_weight"))
+        self.n_substeps = n_substeps
+
+        m, d = scenario.n_agents, scenario.dim
+        self.possible_agents = [f"drone_{i}" for i in range(m)]
+        self.agent_name_mapping = {a: i for i, a in enumerate(self.possible_agents)}
+        low, high = self._core.observation_bounds()
+        a_max = np.float32(scenario.max_acceleration)
+        self.observation_spaces = {a: gymnasium.spaces.Box(low, high, dtype=np.float32)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: gymnasium.spaces.Box(-a_max, a_max, (d,), dtype=np.float32)
+                              for a in self.possible_agents}
+        self.state_space = gymnasium.spaces.Box(-np.inf, np.inf, (2 * m * d + 1,),
+                                                dtype=np.float64)
+        self.agents: list[str] = []
+        self._state: EnvState | None = None
+        self._zero_noise = np.zeros((m, d), np.float32)
+        self._reset_fn = jax.jit(self._packed_reset)
+        self._step_fn = jax.jit(self._packed_step)
+        self._renderer = None
+        self._trail: list[np.ndarray] = []
+        self.np_random, self._np_random_seed = seeding.np_random()
+
+    # ------------------------------------------------------------ jitted parts
+    def _pack(self, state: EnvState, out: Any) -> jax.Array:
+        cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
+                out.terminated, out.truncated]
+        extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
+        return jnp.concatenate([out.obs, extra], axis=-1)
+
+    def _packed_reset(self, positions: jax.Array, velocities: jax.Array) -> tuple[EnvState,
+                                                                                  jax.Array]:
+        state, out = self._core.reset(positions, velocities)
+        return state, self._pack(state, out)
+
+    def _packed_step(self, state: EnvState, controls: jax.Array,
+                     noise: jax.Array) -> tuple[EnvState, jax.Array]:
+        state, out = self._core.step(state, controls, noise)
+        return state, self._pack(state, out)
+
+    # ----------------------------------------------------------------- API
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self.action_spaces[agent]
+
+    @property
+    def time(self) -> float:
+        """Current time t = steps * dt (0 before the first reset)."""
+        return 0.0 if self._state is None else int(self._state.step) * self.dt
+
+    @property
+    def positions(self) -> np.ndarray:
+        """Copy of the drone positions, float64 (M, dim)."""
+        self._require_reset("positions")
+        return np.array(self._state.positions, dtype=np.float64)
+
+    @property
+    def velocities(self) -> np.ndarray:
+        """Copy of the drone velocities, float64 (M, dim)."""
+        self._require_reset("velocities")
+        return np.array(self._state.velocities, dtype=np.float64)
+
+    @property
+    def running_cost(self) -> float:
+        """The episode's running cost so far, summed over drones."""
+        self._require_reset("running_cost")
+        return float(np.sum(np.asarray(self._state.running_cost, np.float64)))
+
+    def state(self) -> np.ndarray:
+        """Global state: positions (M dim, agent-major), velocities, time; float64."""
+        self._require_reset("state()")
+        return np.concatenate([self.positions.ravel(), self.velocities.ravel(), [self.time]])
+
+    def _require_reset(self, what: str) -> None:
+        if self._state is None:
+            raise RuntimeError(f"{what} needs the environment to be reset first; call reset()")
+
+    def reset(self, seed: int | None = None,
+              options: dict | None = None) -> tuple[dict[str, np.ndarray], dict[str, dict]]:
+        """Starts an episode.
+
+        Args:
+            seed: Seeds the generator of the start jitter and action noise.
+            options: Unused (accepted for API compatibility).
+
+        Returns:
+            (observations, infos) of the live agents.
+        """
+        if seed is not None:
+            self.np_random, self._np_random_seed = seeding.np_random(seed)
+        s = self.scenario
+        starts = np.array(s.starts, dtype=np.float64)
+        if self.start_jitter > 0:
+            m, d = starts.shape
+            direction = self.np_random.normal(size=(m, d))
+            direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
+            r = self.start_jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
+            starts = starts + r * direction
+        dtype = jnp.zeros(()).dtype  # float32, or float64 under jax x64
+        self._state, packed = self._reset_fn(jnp.asarray(starts, dtype),
+                                             jnp.asarray(s.start_velocities, dtype))
+        self.agents = list(self.possible_agents)
+        self._live = np.arange(s.n_agents)
+        obs, _, _, _, infos = self._unpack(np.array(packed), self._live)
+        self._trail = []
+        if self.render_mode is not None:
+            self._trail.append(self.positions)
+            if self.render_mode == "human":
+                self.render()
+        return obs, infos
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Applies one action per live agent for `dt`.
+
+        Args:
+            actions: ``{agent: acceleration of shape (dim,)}`` for every live agent.
+
+        Returns:
+            (observations, rewards, terminations, truncations, infos), keyed by the agents
+            that were live before the step.
+
+        Raises:
+            RuntimeError: Before `reset` or after the episode ended.
+            KeyError: An unknown, departed or missing agent.
+            ValueError: A wrong shape or a NaN/inf entry.
+        """
+        controls = self._actions_to_array(actions)
+        noise = (self.np_random.normal(0.0, self.action_noise, controls.shape)
+                 if self.action_noise > 0 else self._zero_noise)
+        self._state, packed = self._step_fn(self._state, controls, noise)
+        live = self._live
+        obs, rewards, terminations, truncations, infos = self._unpack(np.array(packed), live)
+        packed_done = np.array([terminations[a] or truncations[a] for a in self.agents])
+        if packed_done.any():
+            self._live = live[~packed_done]
+            self.agents = [self.possible_agents[i] for i in self._live]
+        if self.render_mode is not None:
+            self._trail.append(self.positions)
+            if self.render_mode == "human":
+                self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def _actions_to_array(self, actions: Mapping[str, Any]) -> np.ndarray:
+        if self._state is None:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        if not self.agents:
+            raise RuntimeError("step() called after the episode ended (no live agents); "
+                               "call reset() to start a new episode")
+        if not isinstance(actions, Mapping):
+            raise TypeError(f"`actions` must be a dict {{agent: action}}, got "
+                            f"{type(actions).__name__}")
+        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
+            for a in actions:
+                if a not in self.agent_name_mapping:
+                    raise KeyError(f"unknown agent {a!r} in actions; agents are "
+                                   f"drone_0 .. drone_{self.scenario.n_agents - 1}")
+                if a not in self.agents:
+                    raise KeyError(f"agent {a!r} has left the episode (terminated or "
+                                   f"truncated); give actions only for env.agents")
+            missing = [a for a in self.agents if a not in actions]
+            raise KeyError(f"missing action for live agent(s) {missing[:5]}"
+                           f"{' ...' if len(missing) > 5 else ''}")
+        d = self.scenario.dim
+        try:
+            live_u = np.array([actions[a] for a in self.agents], dtype=np.float64)
+        except (TypeError, ValueError):
+            live_u = None
+        if live_u is None or live_u.shape != (len(self.agents), d):
+            for a in self.agents:
+                try:
+                    u = np.asarray(actions[a], dtype=np.float64)
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"action of {a!r} must be a numeric array of shape ({d},), "
+                                     f"got {actions[a]!r}") from err
+                if u.shape != (d,):
+                    raise ValueError(f"action of {a!r} must have shape ({d},), got shape "
+                                     f"{u.shape}: {actions[a]!r}")
+            live_u = np.stack([np.asarray(actions[a], np.float64) for a in self.agents])
+        if not np.all(np.isfinite(live_u)):
+            bad = int(np.flatnonzero(~np.all(np.isfinite(live_u), axis=-1))[0])
+            raise ValueError(f"action of {self.agents[bad]!r} must be finite, got "
+                             f"{np.asarray(actions[self.agents[bad]]).tolist()!r}")
+        a_max = self.scenario.max_acceleration
+        live_u = np.clip(live_u, -a_max, a_max).astype(np.float32)  # documented clipping
+        if len(self.agents) == self.scenario.n_agents:
+            return live_u
+        full = np.zeros((self.scenario.n_agents, d), np.float32)
+        full[self._live] = live_u
+        return full
+
+    def _unpack(self, packed: np.ndarray, live: np.ndarray) -> tuple[dict, ...]:
+        od = self._core.obs_dim
+        rows = packed if len(live) == packed.shape[0] else packed[live]
+        names = [self.possible_agents[i] for i in live]
+        extra = rows[:, od:].astype(np.float64)
+        obs = dict(zip(names, rows[:, :od]))
+        rewards = dict(zip(names, extra[:, _REWARD].tolist()))
+        terminations = dict(zip(names, (extra[:, _TERM] > 0.5).tolist()))
+        truncations = dict(zip(names, (extra[:, _TRUNC] > 0.5).tolist()))
+        total = float(np.sum(packed[:, od + _COST], dtype=np.float64))
+        infos = {a: {"clearance": c, "collided": k, "goal_distance": g, "running_cost": r,
+                     "episode_running_cost": total}
+                 for a, c, k, g, r in zip(names, extra[:, _CLEARANCE].tolist(),
+                                          (extra[:, _COLLIDED] > 0.5).tolist(),
+                                          extra[:, _GOAL].tolist(), extra[:, _COST].tolist())}
+        return obs, rewards, terminations, truncations, infos
+
+    # ------------------------------------------------------------- rendering
+    def render(self) -> np.ndarray | None:
+        """Draws the current frame: an RGB array for "rgb_array", None for "human"."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() called without a render_mode; pass "
+                                  "render_mode='human' or 'rgb_array' to DroneSwarmEnv")
+            return None
+        self._require_reset("render()")
+        if self._renderer is None:
+            from tsymp_env.render import Renderer
+
+            self._renderer = Renderer(self.scenario, human=self.render_mode == "human",
+                                      fps=self.metadata["render_fps"])
+        frame = self._renderer.draw(self.positions, self.time,
+                                    trails=np.array(self._trail[-40:]))
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
