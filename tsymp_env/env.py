@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Mapping
@@ -15,7 +16,7 @@ from gymnasium.utils import EzPickle, seeding
 from pettingzoo import ParallelEnv
 
 from tsymp_env.builtins import make_scenario
-from tsymp_env.core import EnvState, SwarmCore, steps_to_horizon
+from tsymp_env.core import EnvState, StepOutput, SwarmCore, steps_to_horizon
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DroneSwarmEnv"]
@@ -23,6 +24,7 @@ __all__ = ["DroneSwarmEnv"]
 _ON_COLLISION = ("continue", "terminate")
 # Columns of the packed per-drone output of one jitted call, after the observation.
 _REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC = range(7)
+_TRAIL_STEPS = 40  # steps of fading trail drawn behind each drone
 
 
 def _check_number(value: Any, name: str, *, minimum: float = 0.0, strict: bool = False) -> float:
@@ -39,6 +41,44 @@ def _check_int(value: Any, name: str, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
         raise ValueError(f"`{name}` must be an int >= {minimum}, got {value!r}")
     return int(value)
+
+
+def _pack(state: EnvState, out: StepOutput) -> jax.Array:
+    """Observations and the per-drone scalars in one float32 array (one device transfer)."""
+    cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
+            out.terminated, out.truncated]
+    extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
+    return jnp.concatenate([out.obs, extra], axis=-1)
+
+
+_COMPILED: dict[tuple, tuple[SwarmCore, Any, Any]] = {}
+_COMPILED_MAX = 32
+
+
+def _compiled_core(key: str, scenario: Scenario, **config: Any) -> tuple[SwarmCore, Any, Any]:
+    """The core and its jitted reset/step, shared by envs of equal configuration.
+
+    `key` (the scenario's JSON) and `config` form the cache key, so a second env of the
+    same scenario and settings reuses the compiled functions instead of recompiling.
+    """
+    cache_key = (key, *sorted(config.items()))
+    if cache_key in _COMPILED:
+        return _COMPILED[cache_key]
+    core = SwarmCore.from_scenario(scenario, **config)
+
+    def reset(positions: jax.Array, velocities: jax.Array) -> tuple[EnvState, jax.Array]:
+        state, out = core.reset(positions, velocities)
+        return state, _pack(state, out)
+
+    def step(state: EnvState, controls: jax.Array,
+             noise: jax.Array) -> tuple[EnvState, jax.Array]:
+        state, out = core.step(state, controls, noise)
+        return state, _pack(state, out)
+
+    if len(_COMPILED) >= _COMPILED_MAX:
+        _COMPILED.pop(next(iter(_COMPILED)))
+    _COMPILED[cache_key] = core, jax.jit(reset), jax.jit(step)
+    return _COMPILED[cache_key]
 
 
 class DroneSwarmEnv(ParallelEnv, EzPickle):
@@ -214,10 +254,11 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self.neighbours = _check_int(neighbours, "neighbours", 0)
         self.max_steps = self.n_steps if max_steps is None else _check_int(max_steps,
                                                                            "max_steps", 1)
-        self._core = SwarmCore.from_scenario(
-            scenario, dt=self.dt, n_substeps=n_substeps, max_steps=self.max_steps,
-            n_neighbours=self.neighbours, terminate_on_collision=on_collision == "terminate",
-            wind=wind, action_noise=self.action_noise,
+        self._core, self._reset_fn, self._step_fn = _compiled_core(
+            json.dumps(scenario.to_dict()), scenario, dt=self.dt, n_substeps=n_substeps,
+            max_steps=self.max_steps, n_neighbours=self.neighbours,
+            terminate_on_collision=on_collision == "terminate", wind=tuple(wind.tolist()),
+            action_noise=self.action_noise,
             control_weight=_check_number(control_weight, "control_weight"),
             collision_penalty=_check_number(collision_penalty, "collision_penalty"),
             terminal_position_weight=_check_number(terminal_position_weight,
@@ -240,28 +281,9 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self.agents: list[str] = []
         self._state: EnvState | None = None
         self._zero_noise = np.zeros((m, d), np.float32)
-        self._reset_fn = jax.jit(self._packed_reset)
-        self._step_fn = jax.jit(self._packed_step)
         self._renderer = None
         self._trail: list[np.ndarray] = []
         self.np_random, self._np_random_seed = seeding.np_random()
-
-    # ------------------------------------------------------------ jitted parts
-    def _pack(self, state: EnvState, out: Any) -> jax.Array:
-        cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
-                out.terminated, out.truncated]
-        extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
-        return jnp.concatenate([out.obs, extra], axis=-1)
-
-    def _packed_reset(self, positions: jax.Array, velocities: jax.Array) -> tuple[EnvState,
-                                                                                  jax.Array]:
-        state, out = self._core.reset(positions, velocities)
-        return state, self._pack(state, out)
-
-    def _packed_step(self, state: EnvState, controls: jax.Array,
-                     noise: jax.Array) -> tuple[EnvState, jax.Array]:
-        state, out = self._core.step(state, controls, noise)
-        return state, self._pack(state, out)
 
     # ----------------------------------------------------------------- API
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
@@ -315,6 +337,11 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         """
         if seed is not None:
             self.np_random, self._np_random_seed = seeding.np_random(seed)
+        obs, _, _, _, infos = self._unpack(self._reset_arrays(), self._live)
+        return obs, infos
+
+    def _reset_arrays(self) -> np.ndarray:
+        """Resets the state (jitter from `self.np_random`); packed per-drone outputs."""
         s = self.scenario
         starts = np.array(s.starts, dtype=np.float64)
         if self.start_jitter > 0:
@@ -328,13 +355,10 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
                                              jnp.asarray(s.start_velocities, dtype))
         self.agents = list(self.possible_agents)
         self._live = np.arange(s.n_agents)
-        obs, _, _, _, infos = self._unpack(np.array(packed), self._live)
         self._trail = []
-        if self.render_mode is not None:
-            self._trail.append(self.positions)
-            if self.render_mode == "human":
-                self.render()
-        return obs, infos
+        packed = np.array(packed)
+        self._after_physics()
+        return packed
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Applies one action per live agent for `dt`.
@@ -352,20 +376,30 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             ValueError: A wrong shape or a NaN/inf entry.
         """
         controls = self._actions_to_array(actions)
-        noise = (self.np_random.normal(0.0, self.action_noise, controls.shape)
-                 if self.action_noise > 0 else self._zero_noise)
-        self._state, packed = self._step_fn(self._state, controls, noise)
         live = self._live
-        obs, rewards, terminations, truncations, infos = self._unpack(np.array(packed), live)
-        packed_done = np.array([terminations[a] or truncations[a] for a in self.agents])
-        if packed_done.any():
-            self._live = live[~packed_done]
+        obs, rewards, terminations, truncations, infos = self._unpack(self._advance(controls),
+                                                                      live)
+        done = np.array([terminations[a] or truncations[a] for a in self.agents])
+        if done.any():
+            self._live = live[~done]
             self.agents = [self.possible_agents[i] for i in self._live]
+        return obs, rewards, terminations, truncations, infos
+
+    def _advance(self, controls: np.ndarray) -> np.ndarray:
+        """One jitted step with validated controls float32 (M, dim); packed outputs."""
+        noise = (self.np_random.normal(0.0, self.action_noise, controls.shape)
+                 .astype(np.float32) if self.action_noise > 0 else self._zero_noise)
+        self._state, packed = self._step_fn(self._state, controls, noise)
+        packed = np.array(packed)
+        self._after_physics()
+        return packed
+
+    def _after_physics(self) -> None:
         if self.render_mode is not None:
             self._trail.append(self.positions)
+            del self._trail[:-_TRAIL_STEPS]
             if self.render_mode == "human":
                 self.render()
-        return obs, rewards, terminations, truncations, infos
 
     def _actions_to_array(self, actions: Mapping[str, Any]) -> np.ndarray:
         if self._state is None:
@@ -446,7 +480,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             self._renderer = Renderer(self.scenario, human=self.render_mode == "human",
                                       fps=self.metadata["render_fps"])
         frame = self._renderer.draw(self.positions, self.time,
-                                    trails=np.array(self._trail[-40:]))
+                                    trails=np.array(self._trail))
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None
