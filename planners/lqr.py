@@ -43,7 +43,8 @@ def _jacobians(positions: jax.Array, velocities: jax.Array, controls: jax.Array,
 
 
 def step_jacobians(positions: np.ndarray, velocities: np.ndarray, controls: np.ndarray,
-                   dt: float, drag: float, n_substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
+                   dt: float, drag: float, n_substeps: int = 1,
+                   pad_to: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Per-drone Jacobians of the RK4 step along a trajectory.
 
     Args:
@@ -53,14 +54,19 @@ def step_jacobians(positions: np.ndarray, velocities: np.ndarray, controls: np.n
         dt: Step length.
         drag: Drag coefficient k.
         n_substeps: RK4 substeps per step, as in the environment.
+        pad_to: Evaluate on this many steps (the last one repeated) and drop the
+            padding: re-plans over shrinking horizons then reuse one compilation.
 
     Returns:
         A: d x_{k+1} / d x_k per drone, shape (n_steps, n_agents, 2 dim, 2 dim).
         B: d x_{k+1} / d u_k per drone, shape (n_steps, n_agents, 2 dim, dim).
     """
-    a, b = _jacobians(jnp.asarray(positions), jnp.asarray(velocities), jnp.asarray(controls),
-                      float(dt), float(drag), int(n_substeps))
-    return np.asarray(a, np.float64), np.asarray(b, np.float64)
+    n = positions.shape[0]
+    arrays = [np.asarray(a) for a in (positions, velocities, controls)]
+    if pad_to is not None and pad_to > n:
+        arrays = [np.concatenate([a, np.repeat(a[-1:], pad_to - n, axis=0)]) for a in arrays]
+    a, b = _jacobians(*(jnp.asarray(x) for x in arrays), float(dt), float(drag), int(n_substeps))
+    return np.asarray(a, np.float64)[:n], np.asarray(b, np.float64)[:n]
 
 
 def riccati_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
@@ -91,7 +97,8 @@ def riccati_gains(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 def tracking_gains(positions: np.ndarray, velocities: np.ndarray, controls: np.ndarray,
                    dt: float, drag: float, *, q_position: float, q_velocity: float,
-                   r: float, terminal_scale: float, n_substeps: int = 1) -> np.ndarray:
+                   r: float, terminal_scale: float, n_substeps: int = 1,
+                   pad_to: int | None = None) -> np.ndarray:
     """LQR gains along a reference with Q = diag(q_position I, q_velocity I), R = r I.
 
     Args:
@@ -103,14 +110,15 @@ def tracking_gains(positions: np.ndarray, velocities: np.ndarray, controls: np.n
         q_position: Weight of the position error per step, > 0.
         q_velocity: Weight of the velocity error per step, >= 0.
         r: Weight of the control deviation, > 0.
-        terminal_scale: Q_T = terminal_scale * Q, >= 0.
+        terminal_scale: Q_T = terminal_scale * diag(q_position I, q_velocity I), >= 0.
         n_substeps: RK4 substeps per step.
+        pad_to: See `step_jacobians`.
 
     Returns:
         Gains K, shape (n_steps, n_agents, dim, 2 dim), acting on (dw, dv) of a drone.
     """
     d = positions.shape[-1]
-    A, B = step_jacobians(positions, velocities, controls, dt, drag, n_substeps)
+    A, B = step_jacobians(positions, velocities, controls, dt, drag, n_substeps, pad_to)
     # Weights are per unit time, so the gains barely depend on dt.
     Q = dt * np.diag(np.r_[np.full(d, q_position), np.full(d, q_velocity)])
     R = dt * r * np.eye(d)

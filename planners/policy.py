@@ -306,7 +306,7 @@ def make_tracker(plan: Plan, scenario: Scenario, dt: float, k0: int, n_steps: in
     reference = resample_plan(plan, dt, n_steps - k0, t0=k0 * dt, sampling=sampling)
     gains = tracking_gains(reference.positions[:-1], reference.velocities[:-1],
                            reference.controls, dt, scenario.drag, n_substeps=n_substeps,
-                           **weights)
+                           pad_to=n_steps, **weights)
     return _Tracker(reference, k0, gains)
 
 
