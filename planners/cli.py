@@ -16,6 +16,7 @@ __all__ = ["main"]
 # Sub-command modules, in the order `tsymp --help` lists them.
 COMMANDS = (
     "planners.commands.scenarios",
+    "planners.commands.rollout",
     "planners.commands.evaluate",
 )
 

@@ -1,0 +1,83 @@
+"""``tsymp rollout``: roll out a random or zero-action policy and print its metrics."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+import numpy as np
+
+from tsymp_env.builtins import make_scenario
+from tsymp_env.env import DroneSwarmEnv
+from tsymp_env.metrics import trajectory_metrics
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "rollout", help="roll out a random or zero-action policy in the environment",
+        description="Run one episode of DroneSwarmEnv with random or zero actions and print "
+                    "the summary metrics of tsymp_env.metrics (cost, clearances, terminal "
+                    "error), the summed reward and the env's running cost.")
+    parser.add_argument("--scenario", required=True,
+                        help="built-in scenario name (see `tsymp scenarios`) or JSON file")
+    parser.add_argument("--agents", type=int, default=None, metavar="M",
+                        help="number of drones (room_swap only)")
+    parser.add_argument("--steps", type=int, default=None, metavar="N",
+                        help="steps to run (default: T / dt = 200)")
+    parser.add_argument("--policy", choices=("random", "zero"), default="random",
+                        help="uniform random accelerations or zero (default random)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of env and policy (0)")
+    parser.add_argument("--gif", default=None, metavar="OUT.gif",
+                        help="also write an animated GIF of the rollout")
+    parser.set_defaults(func=run)
+
+
+def rollout(scenario: Any, *, steps: int | None = None, policy: str = "random",
+            seed: int = 0) -> dict[str, Any]:
+    """One episode; returns times, positions, velocities, controls, reward and env cost."""
+    env = DroneSwarmEnv(scenario, max_steps=steps)
+    if env.max_steps < 2:
+        raise ValueError(f"`--steps` must be >= 2 for the metrics, got {steps!r}")
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    s = env.scenario
+    a_max = s.max_acceleration
+    times, positions, velocities, controls = [0.0], [env.positions], [env.velocities], []
+    total_reward = 0.0
+    while env.agents:
+        u = (rng.uniform(-a_max, a_max, (s.n_agents, s.dim)) if policy == "random"
+             else np.zeros((s.n_agents, s.dim)))
+        actions = {a: u[env.agent_name_mapping[a]].astype(np.float32) for a in env.agents}
+        _, rewards, _, _, infos = env.step(actions)
+        total_reward += sum(rewards.values())
+        times.append(env.time)
+        positions.append(env.positions)
+        velocities.append(env.velocities)
+        controls.append(u)
+    controls.append(controls[-1])  # zero-order hold: the last control holds to the end
+    return {"env": env, "times": np.array(times), "positions": np.array(positions),
+            "velocities": np.array(velocities), "controls": np.array(controls),
+            "total_reward": total_reward, "running_cost": env.running_cost}
+
+
+def run(args: argparse.Namespace) -> int:
+    options = {} if args.agents is None else {"n_agents": args.agents}
+    scenario = make_scenario(args.scenario, **options)
+    out = rollout(scenario, steps=args.steps, policy=args.policy, seed=args.seed)
+    metrics = trajectory_metrics(scenario, out["times"], out["positions"], out["velocities"],
+                                 out["controls"])
+    metrics["total_reward"] = out["total_reward"]
+    metrics["env_running_cost"] = out["running_cost"]
+    print(f"scenario {scenario.name}: M = {scenario.n_agents}, dim = {scenario.dim}, "
+          f"policy = {args.policy}, steps = {len(out['times']) - 1}, "
+          f"t_end = {out['times'][-1]:g}, seed = {args.seed}")
+    for key, value in metrics.items():
+        text = "none" if value is None else (f"{value:.6g}" if isinstance(value, float)
+                                            else str(value))
+        print(f"  {key:<24} {text}")
+    if args.gif:
+        from tsymp_env.render import save_trajectory_gif
+
+        path = save_trajectory_gif(scenario, out["times"], out["positions"], args.gif)
+        print(f"wrote {path}")
+    return 0
