@@ -1,0 +1,266 @@
+"""Static configuration of a TSympOCNet (or PINN) training run, and the named presets.
+
+:class:`TSympOCNetConfig` is a frozen keyword-only dataclass validated in
+``__post_init__``; derived values are properties. It loads from JSON or TOML
+(:func:`load_config`, ``tsymp plan --config FILE``) and round-trips through
+:meth:`TSympOCNetConfig.to_dict`.
+
+Presets (:func:`preset`):
+
+- ``published-<scenario>``: the published hyper-parameters of
+  ``ORIGINAL_CODE.md`` section 4 (network sizes of section 1, float32, no warm-up in
+  2-D except ``four_agents``, where the paper used it; the 3-D swarm used it).
+- ``fast``: the default of ``tsymp plan``, tuned on this machine for room_swap
+  (see ``docs/readme_planner.md`` for the measured numbers).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["PRESETS", "TSympOCNetConfig", "load_config", "preset", "preset_for_scenario"]
+
+_ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
+_DTYPES = ("float32", "float64")
+
+
+def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"`{name}` must be an int >= {minimum}, got {value!r}")
+
+
+def _positive_float(name: str, value: Any, *, allow_zero: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"`{name}` must be a number, got {value!r}")
+    if not (value > 0 or (allow_zero and value == 0)) or value != value or value == float("inf"):
+        op = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"`{name}` must be a finite number {op}, got {value!r}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TSympOCNetConfig:
+    """Hyper-parameters of one planning run (TSympOCNet or the PINN baseline).
+
+    Args:
+        n_modules: Number of TL-SympNet modules (alternating up, low; up first).
+        width: Rows l of each module's K; None means the state dimension n (= 4 M in
+            2-D, as published for the room swap).
+        hidden: Width S of the time MLPs; None means max(100, n) (as published).
+        hidden_layers: Hidden layers of each time MLP (2 as published).
+        activation: Activation of the time MLPs: one of swish, tanh, sigmoid, gelu,
+            softplus.
+        stages: Number of (eps, l) stages.
+        adam_steps: Adam steps per stage.
+        learning_rate: Constant Adam learning rate (a fresh Adam every stage).
+        lr_decay: Factor the learning rate decays to (cosine) over each stage;
+            1.0 keeps it constant as published.
+        eps0: Initial penalty weight eps.
+        l0: Initial penalty width l.
+        n1: eps <- n1 eps between stages.
+        n2: l <- n2 l between stages.
+        lbfgs_steps: L-BFGS iterations polishing each stage (0 disables it).
+        n_times: Time samples per step, both ends included (200 as published).
+        latent_grid: Points of the uniform grid the latent solution is stored on.
+        boundary_weight: Weight of the mean squared boundary error (600 as published).
+        warmup: Solve the first-order problem w' = u first and move its boundary
+            velocities to the scenario's over the stages.
+        warmup_steps: Adam steps per stage of the warm-up problem (None: `adam_steps`).
+        dtype: "float32" (as published) or "float64".
+        chunk: Steps compiled into one `lax.scan` call (progress, checkpoints and the
+            best-loss check happen between chunks).
+        checkpoint_every: Steps between checkpoints when a checkpoint directory is given
+            (rounded up to whole chunks).
+        pinn_width: Hidden width of the PINN's MLPs; None means max(100, n).
+        pinn_depth: Hidden layers of the PINN's MLPs.
+    """
+
+    n_modules: int = 4
+    width: int | None = None
+    hidden: int | None = None
+    hidden_layers: int = 2
+    activation: str = "swish"
+    stages: int = 5
+    adam_steps: int = 20_000
+    learning_rate: float = 1e-2
+    lr_decay: float = 1.0
+    eps0: float = 1e-5
+    l0: float = 1e-3
+    n1: float = 1.0
+    n2: float = 1.0
+    lbfgs_steps: int = 1000
+    n_times: int = 200
+    latent_grid: int = 1000
+    boundary_weight: float = 600.0
+    warmup: bool = False
+    warmup_steps: int | None = None
+    dtype: str = "float32"
+    chunk: int = 500
+    checkpoint_every: int = 5000
+    pinn_width: int | None = None
+    pinn_depth: int = 3
+
+    def __post_init__(self) -> None:
+        _positive_int("n_modules", self.n_modules)
+        for name in ("width", "hidden", "pinn_width"):
+            if getattr(self, name) is not None:
+                _positive_int(name, getattr(self, name))
+        _positive_int("hidden_layers", self.hidden_layers)
+        _positive_int("pinn_depth", self.pinn_depth)
+        if self.activation not in _ACTIVATIONS:
+            raise ValueError(f"`activation` must be one of {list(_ACTIVATIONS)}, "
+                             f"got {self.activation!r}")
+        _positive_int("stages", self.stages)
+        _positive_int("adam_steps", self.adam_steps, 0)
+        _positive_int("lbfgs_steps", self.lbfgs_steps, 0)
+        if self.warmup_steps is not None:
+            _positive_int("warmup_steps", self.warmup_steps, 0)
+        for name in ("learning_rate", "eps0", "l0", "n1", "n2"):
+            _positive_float(name, getattr(self, name))
+        _positive_float("boundary_weight", self.boundary_weight, allow_zero=True)
+        _positive_float("lr_decay", self.lr_decay)
+        if self.lr_decay > 1:
+            raise ValueError(f"`lr_decay` must be in (0, 1], got {self.lr_decay!r}")
+        _positive_int("n_times", self.n_times, 3)
+        _positive_int("latent_grid", self.latent_grid, 2)
+        if not isinstance(self.warmup, bool):
+            raise TypeError(f"`warmup` must be a bool, got {self.warmup!r}")
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"`dtype` must be one of {list(_DTYPES)}, got {self.dtype!r}")
+        _positive_int("chunk", self.chunk)
+        _positive_int("checkpoint_every", self.checkpoint_every)
+
+    @property
+    def warmup_adam_steps(self) -> int:
+        """Adam steps per stage of the warm-up problem."""
+        return self.adam_steps if self.warmup_steps is None else self.warmup_steps
+
+    @property
+    def total_steps(self) -> int:
+        """Adam plus L-BFGS steps of the whole run (warm-up included)."""
+        main = self.stages * (self.adam_steps + self.lbfgs_steps)
+        warm = self.stages * (self.warmup_adam_steps + self.lbfgs_steps) if self.warmup else 0
+        return main + warm
+
+    def schedule(self) -> list[tuple[float, float]]:
+        """(eps, l) of every stage: eps_j = eps0 n1^j, l_j = l0 n2^j."""
+        return [(self.eps0 * self.n1**j, self.l0 * self.n2**j) for j in range(self.stages)]
+
+    def network_width(self, n: int) -> int:
+        """l for state dimension n."""
+        return n if self.width is None else self.width
+
+    def mlp_hidden(self, n: int) -> int:
+        """S for state dimension n."""
+        return max(100, n) if self.hidden is None else self.hidden
+
+    def pinn_hidden(self, n: int) -> int:
+        """PINN hidden width for state dimension n."""
+        return max(100, n) if self.pinn_width is None else self.pinn_width
+
+    def replace(self, **changes: Any) -> TSympOCNetConfig:
+        """A validated copy with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    def scaled(self, factor: float) -> TSympOCNetConfig:
+        """A copy with Adam, warm-up and L-BFGS steps multiplied by `factor` (> 0)."""
+        _positive_float("steps scale", factor)
+
+        def scale(v: int | None) -> int | None:
+            return None if v is None else max(1, round(v * factor)) if v else 0
+
+        return self.replace(adam_steps=scale(self.adam_steps), lbfgs_steps=scale(self.lbfgs_steps),
+                            warmup_steps=scale(self.warmup_steps))
+
+    def to_dict(self) -> dict[str, Any]:
+        """All fields, JSON-serialisable."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, source: str = "config",
+                  base: TSympOCNetConfig | None = None) -> TSympOCNetConfig:
+        """A config from a dict of fields; missing fields come from `base` (or defaults).
+
+        Raises:
+            ValueError: On an unknown key or an invalid value (the message names `source`).
+        """
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: must be a mapping of config fields, got "
+                             f"{type(data).__name__}")
+        if "preset" in data:
+            data = dict(data)
+            base = preset(data.pop("preset"))
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ValueError(f"{source}: unknown config key(s) {unknown}; allowed are "
+                             f"{sorted(names)}")
+        try:
+            return (base or cls()).replace(**data)
+        except (TypeError, ValueError) as err:
+            raise type(err)(f"{source}: {err}") from err
+
+
+def load_config(path: str | os.PathLike[str],
+                base: TSympOCNetConfig | None = None) -> TSympOCNetConfig:
+    """Reads a JSON (``.json``) or TOML (``.toml``) config file.
+
+    The file holds config fields (a TOML file may put them in a ``[tsympocnet]``
+    table); a ``preset`` key starts from that preset, else from `base`.
+
+    Raises:
+        FileNotFoundError: If `path` does not exist.
+        ValueError: On an unknown suffix, a parse error, an unknown key or a bad value.
+    """
+    path = os.fspath(path)
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix not in (".json", ".toml"):
+        raise ValueError(f"config file must end in .json or .toml, got {path!r}")
+    with open(path, "rb") as f:
+        try:
+            data = json.load(f) if suffix == ".json" else tomllib.load(f)
+        except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            raise ValueError(f"{path}: cannot parse {suffix[1:].upper()}: {err}") from err
+    if suffix == ".toml" and set(data) == {"tsympocnet"}:
+        data = data["tsympocnet"]
+    return TSympOCNetConfig.from_dict(data, source=path, base=base)
+
+
+_PUBLISHED_ROOM = TSympOCNetConfig()  # every default is the published room-swap setting
+
+PRESETS: dict[str, TSympOCNetConfig] = {
+    "published-room_swap": _PUBLISHED_ROOM,
+    "published-single_obstacle": _PUBLISHED_ROOM.replace(
+        activation="tanh", learning_rate=1e-3, eps0=1e-3, l0=1e-3, n1=0.8, n2=0.8),
+    "published-four_agents": _PUBLISHED_ROOM.replace(
+        activation="tanh", learning_rate=1e-3, eps0=1e-3, l0=1e-3, n1=0.8, n2=0.8, warmup=True),
+    "published-maze": _PUBLISHED_ROOM.replace(
+        n_modules=6, width=60, hidden=100, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
+        stages=50, adam_steps=300_000),
+    "published-swarm3d": _PUBLISHED_ROOM.replace(
+        n_modules=6, width=60, hidden=600, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
+        adam_steps=100_000, warmup=True),
+    # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see readme_planner.md.
+    "fast": _PUBLISHED_ROOM.replace(
+        stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.05, lbfgs_steps=300,
+        chunk=500),
+}
+
+
+def preset(name: str) -> TSympOCNetConfig:
+    """The named preset (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ValueError(f"`preset` must be one of {sorted(PRESETS)}, got {name!r}")
+    return PRESETS[name]
+
+
+def preset_for_scenario(scenario_name: str) -> str | None:
+    """The published preset of a built-in scenario name (``room_swap_8`` -> room_swap)."""
+    for base in ("room_swap", "single_obstacle", "four_agents", "maze", "swarm3d"):
+        if scenario_name == base or scenario_name.startswith(base + "_"):
+            return f"published-{base}"
+    return None
