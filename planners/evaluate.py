@@ -129,7 +129,6 @@ class Rollout(NamedTuple):
         running_cost: The environment's running cost of the episode.
         policy_seconds: Wall time of the policy's calls, per step, shape (K - 1,).
         env_seconds: Wall time of ``env.step``, per step, shape (K - 1,).
-        frames: RGB frames when rendering, else empty.
     """
 
     times: np.ndarray
@@ -139,11 +138,9 @@ class Rollout(NamedTuple):
     running_cost: float
     policy_seconds: np.ndarray
     env_seconds: np.ndarray
-    frames: list[np.ndarray]
 
 
-def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel",
-            render: bool = False) -> Rollout:
+def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Rollout:
     """Flies one episode of `policy` in `env` (reset with `seed`).
 
     Args:
@@ -152,7 +149,6 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel",
         env: A ``DroneSwarmEnv`` (parallel) or ``DroneSwarmGymEnv`` (gym).
         seed: Reset seed (jitter and noise).
         view: "parallel" or "gym".
-        render: Collect ``env.render()`` frames (needs ``render_mode="rgb_array"``).
     """
     if view not in VIEWS:
         raise ValueError(f"`view` must be one of {list(VIEWS)}, got {view!r}")
@@ -168,7 +164,6 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel",
     if callable(getattr(policy, "reset", None)):
         policy.reset()
     states, controls, t_policy, t_env = [par.state()], [], [], []
-    frames = [env.render()] if render else []
     recurrent, first = None, True
     while True:
         start = time.perf_counter()
@@ -190,8 +185,6 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel",
         out = env.step(actions)
         t_env.append(time.perf_counter() - start)
         states.append(par.state())
-        if render:
-            frames.append(env.render())
         first = False
         if view == "parallel":
             obs = out[0]
@@ -207,8 +200,7 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel",
     return Rollout(times=x[:, -1], positions=x[:, : m * d].reshape(-1, m, d),
                    velocities=x[:, m * d: 2 * m * d].reshape(-1, m, d),
                    controls=np.array(controls), running_cost=par.running_cost,
-                   policy_seconds=np.array(t_policy), env_seconds=np.array(t_env),
-                   frames=frames)
+                   policy_seconds=np.array(t_policy), env_seconds=np.array(t_env))
 
 
 def score_rollout(scenario: Scenario, flown: Rollout, goal_tolerance: float) -> dict[str, Any]:
@@ -257,21 +249,21 @@ def evaluate_policy(policy: Any, scenario: Scenario, config: EvaluationConfig, *
             which refuses a plan that does not match the environment.
         scenario: The environment's scenario (the true geometry and radius).
         config: Episodes, seeds, disturbances, tolerance, view.
-        gif: Write the first episode as an animated GIF here.
-        env_factory: Builds the environment (default :func:`make_env`).
+        gif: Write the first episode's flown trajectory as an animated GIF here.
+        env_factory: Builds the environment ``(scenario, config, render_mode)``
+            (default :func:`make_env`).
 
     Returns:
         ``{"config", "scenario", "episodes": [per-episode metrics], "aggregate"}``.
     """
     factory = env_factory or make_env
-    env = factory(scenario, config, "rgb_array" if gif is not None else None)
+    env = factory(scenario, config, None)
     if callable(getattr(policy, "bind", None)):
         policy.bind(env)
     episodes = []
     try:
         for i in range(config.episodes):
-            flown = rollout(policy, env, seed=config.seed + i, view=config.view,
-                            render=gif is not None and i == 0)
+            flown = rollout(policy, env, seed=config.seed + i, view=config.view)
             record = {"episode": i, "seed": config.seed + i,
                       **score_rollout(scenario, flown, config.goal_tolerance)}
             stats = getattr(policy, "stats", None)
@@ -279,22 +271,14 @@ def evaluate_policy(policy: Any, scenario: Scenario, config: EvaluationConfig, *
                 record.update({f"policy_{k}": v for k, v in stats.items()
                                if isinstance(v, int | float)})
             episodes.append(record)
-            if flown.frames:
-                _write_gif(flown.frames, gif, 1.0 / parallel_env_of(env).dt)
+            if gif is not None and i == 0:
+                from tsymp_env.render import save_trajectory_gif
+
+                save_trajectory_gif(scenario, flown.times, flown.positions, gif)
     finally:
         env.close()
     return {"config": asdict(config), "scenario": scenario.name,
             "episodes": episodes, "aggregate": aggregate(episodes)}
-
-
-def _write_gif(frames: list[np.ndarray], path: str | os.PathLike[str], fps: float) -> None:
-    try:
-        import imageio.v2 as imageio
-    except ImportError as err:
-        raise ImportError("writing a GIF needs imageio: pip install 'tsymp[render]'") from err
-    every = max(1, int(round(fps / 20)))  # at most 20 frames per second of simulated time
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    imageio.mimsave(path, frames[::every], duration=1.0 / min(fps, 20.0), loop=0)
 
 
 def write_evaluation(report: dict[str, Any], out_dir: str | os.PathLike[str],

@@ -31,6 +31,7 @@ import numpy as np
 from planners.lqr import tracking_gains
 from planners.plan import Plan
 from planners.reference import PlanReference, check_plan_matches, resample_plan
+from tsymp_env.metrics import clearance_minima
 from tsymp_env.scenario import Scenario
 
 __all__ = ["EnvSpec", "PlanReplayPolicy", "PlanTrackingPolicy", "Planner", "ReplanningPolicy",
@@ -52,13 +53,14 @@ class EnvSpec:
 
 def env_spec(env: Any) -> EnvSpec:
     """The spec of a ``DroneSwarmEnv``, a ``DroneSwarmGymEnv`` or a wrapper of either."""
-    seen = 0
-    while not hasattr(env, "scenario") and seen < 8:
-        inner = next((getattr(env, a) for a in ("par_env", "env", "unwrapped", "aec_env")
+    for _ in range(8):  # unwrap to the DroneSwarmEnv (it knows its substeps)
+        if hasattr(env, "possible_agents") and hasattr(env, "scenario"):
+            break
+        inner = next((getattr(env, a) for a in ("env", "par_env", "unwrapped", "aec_env")
                       if getattr(env, a, None) not in (None, env)), None)
         if inner is None:
             break
-        env, seen = inner, seen + 1
+        env = inner
     if not hasattr(env, "scenario") or not hasattr(env, "dt"):
         raise TypeError(f"`env` must be a DroneSwarmEnv or DroneSwarmGymEnv (with `scenario` "
                         f"and `dt`), got {type(env).__name__}")
@@ -320,7 +322,9 @@ class ReplanningPolicy(_PolicyBase):
     returned (give the planner a small step budget), shifts the new plan to
     absolute time, and tracks it with a fresh LQR (`PlanTrackingPolicy`'s gains).
     A re-plan that cannot be made (the observed state overlaps, the planner
-    raises) is counted in :attr:`stats` and the current plan is kept.
+    raises) or whose planned path comes closer than `min_plan_clearance` to a
+    collision (true radius; a small budget may not finish the job) is counted in
+    :attr:`stats` and the current plan is kept.
 
     Args:
         planner: Any object with ``plan(scenario, warm_start) -> (Plan, warm_start)``.
@@ -331,6 +335,8 @@ class ReplanningPolicy(_PolicyBase):
         every: Re-plan every this many steps (>= 1).
         error_threshold: Also re-plan when the position error exceeds this (None: off).
         min_remaining_steps: No re-plan with fewer steps left than this.
+        min_plan_clearance: Reject a re-plan whose least planned clearance (against the
+            true radius) is below this; None accepts every re-plan.
         dt, n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
         **tracking: LQR weights of `PlanTrackingPolicy` (q_position, q_velocity, r,
             terminal_scale).
@@ -339,7 +345,8 @@ class ReplanningPolicy(_PolicyBase):
     def __init__(self, planner: Planner, *, plan: Plan | None = None, env: Any = None,
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
-                 dt: float | None = None, n_substeps: int = 1, sampling: str = "average",
+                 min_plan_clearance: float | None = 0.0, dt: float | None = None,
+                 n_substeps: int = 1, sampling: str = "average",
                  **tracking: float):
         if not callable(getattr(planner, "plan", None)):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "
@@ -362,6 +369,7 @@ class ReplanningPolicy(_PolicyBase):
             raise ValueError(f"unknown tracking option(s) {unknown}; allowed are {list(defaults)}")
         self.planner, self.every, self.error_threshold = planner, every, error_threshold
         self.min_remaining_steps, self.sampling = min_remaining_steps, sampling
+        self.min_plan_clearance = min_plan_clearance
         self.weights = {**defaults, **{k: float(v) for k, v in tracking.items()}}
         self.initial_plan, self.initial_warm_start = plan, warm_start
         self._configure(base, env, dt, n_substeps, 0.0 if plan is None else plan.margin)
@@ -388,8 +396,8 @@ class ReplanningPolicy(_PolicyBase):
         self.tracker = self._first
         self.warm_start = self.initial_warm_start
         self.last_plan_step: int | None = None if self._first is None else 0
-        self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_seconds": 0.0,
-                                      "failures": []}
+        self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
+                                      "replan_seconds": 0.0, "failures": []}
 
     def _track(self, plan: Plan, k0: int) -> _Tracker:
         return make_tracker(plan, self.scenario, self.dt, k0, self.n_steps, self.n_substeps,
@@ -406,6 +414,12 @@ class ReplanningPolicy(_PolicyBase):
         start = time.perf_counter()
         try:
             plan, warm = self.planner.plan(sub, self.warm_start)
+            if self.min_plan_clearance is not None:
+                least = clearance_minima(s, np.asarray(plan.positions))["min_clearance"]
+                if least is not None and least < self.min_plan_clearance:
+                    self.stats["replan_rejected"] += 1
+                    raise ValueError(f"re-plan rejected: its least clearance {least:.4g} is "
+                                     f"below min_plan_clearance = {self.min_plan_clearance}")
             shifted = plan._replace(times=np.asarray(plan.times, np.float64) + t)
             tracker = self._track(shifted, k)
         except (ValueError, RuntimeError, FloatingPointError) as err:

@@ -60,8 +60,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="replan: steps between re-plans (default 20)")
     parser.add_argument("--error-threshold", type=float, default=None,
                         help="replan: also re-plan when the position error exceeds this")
+    parser.add_argument("--replanner", choices=("tsympocnet", "ipopt"), default="tsympocnet",
+                        help="replan: TSympOCNet with a small step budget (plan.npz holds no "
+                             "network parameters, so its first re-plan starts cold) or the "
+                             "IPOPT baseline warm-started from the plan (default tsympocnet)")
     parser.add_argument("--replan-steps", type=int, default=300,
-                        help="replan: Adam steps per re-plan (default 300)")
+                        help="replan: TSympOCNet Adam steps per re-plan (default 300)")
     parser.add_argument("--gif", default=None, metavar="OUT.gif",
                         help="write the first episode as an animated GIF")
     parser.add_argument("--out", default=None, metavar="DIR",
@@ -91,10 +95,9 @@ def _track(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
 
 def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
     from planners.policy import ReplanningPolicy
-    from planners.replan import replanner_for
+    from planners.replan import make_replanner
 
-    planner, warm_start = replanner_for(plan, adam_steps=args.replan_steps,
-                                        plan_dir=os.path.dirname(os.path.abspath(args.plan)))
+    planner, warm_start = make_replanner(args.replanner, plan, steps=args.replan_steps)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
                             error_threshold=args.error_threshold)
 
