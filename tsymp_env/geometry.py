@@ -271,10 +271,16 @@ def nearest_obstacle(positions: jax.Array, geometry: Geometry,
     return clearance, direction
 
 
+@jax.jit
+def _clearances_and_matrix(positions: jax.Array, geometry: Geometry,
+                           radius: float) -> tuple[Clearances, jax.Array]:
+    # One compiled program per shape: op-by-op dispatch compiled every primitive
+    # separately and made each new scenario's validation take seconds.
+    return all_clearances(positions, geometry, radius), pair_clearance_matrix(positions, radius)
+
+
 def clearances_numpy(positions: np.ndarray, geometry: Geometry, radius: float) -> dict[str, Any]:
     """`all_clearances` as numpy arrays, plus the pair matrix (for validation and reports)."""
-    positions = np.asarray(positions)
-    c = all_clearances(jnp.asarray(positions), geometry, radius)
+    c, matrix = _clearances_and_matrix(jnp.asarray(np.asarray(positions)), geometry, radius)
     return {"pairs": np.asarray(c.pairs), "obstacles": np.asarray(c.obstacles),
-            "walls": np.asarray(c.walls),
-            "pair_matrix": np.asarray(pair_clearance_matrix(jnp.asarray(positions), radius))}
+            "walls": np.asarray(c.walls), "pair_matrix": np.asarray(matrix)}
