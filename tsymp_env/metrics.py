@@ -132,11 +132,18 @@ def clearance_minima(scenario: Scenario, positions: np.ndarray) -> dict[str, flo
     return {k: (v if np.isfinite(v) else None) for k, v in values.items()}
 
 
+@jax.jit
+def _agent_clearances_over_time(positions: jax.Array, geometry: Any,
+                                radius: float) -> jax.Array:
+    return jax.vmap(lambda w: agent_clearances(w, geometry, radius))(positions)
+
+
 def collision_steps(scenario: Scenario, positions: np.ndarray) -> int:
     """Number of (time, agent) samples with a negative clearance, positions (K, M, dim)."""
-    geometry = scenario.geometry()
-    per_step = jax.jit(jax.vmap(lambda w: agent_clearances(w, geometry, scenario.radius)))
-    return int(np.sum(np.asarray(per_step(jnp.asarray(positions))) < 0))
+    # One module-level jitted function: compiled once per shape, not on every call.
+    clearances = _agent_clearances_over_time(jnp.asarray(positions), scenario.geometry(),
+                                             scenario.radius)
+    return int(np.sum(np.asarray(clearances) < 0))
 
 
 def terminal_errors(scenario: Scenario, final_positions: np.ndarray,
