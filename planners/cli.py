@@ -18,6 +18,8 @@ COMMANDS = (
     "planners.commands.scenarios",
     "planners.commands.rollout",
     "planners.commands.evaluate",
+    "planners.commands.train_rl",
+    "planners.commands.compare",
 )
 
 

@@ -36,8 +36,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Roll a policy out in DroneSwarmEnv for seeded episodes with optional "
                     "disturbances and write evaluation.json (per-episode and mean/std "
                     "metrics, scored against the true drone radius).")
-    parser.add_argument("--plan", required=True, metavar="PLAN",
+    parser.add_argument("--plan", default=None, metavar="PLAN",
                         help="plan.npz, or a directory holding one")
+    parser.add_argument("--model", default=None, metavar="DIR",
+                        help="instead of --plan: an SB3 run directory of `tsymp train-rl`, "
+                             "flown through predict() on the Gymnasium view")
     parser.add_argument("--policy", choices=sorted(POLICY_BUILDERS), default="track",
                         help="replay: open loop; track: time-varying LQR around the plan; "
                              "replan: re-solve with TSympOCNet every --every steps "
@@ -111,9 +114,19 @@ POLICY_BUILDERS: dict[str, Callable[[argparse.Namespace, Plan, Scenario], Any]] 
 
 
 def run(args: argparse.Namespace) -> int:
-    args.plan = _plan_path(args.plan)
-    plan = load_plan(args.plan)
-    scenario = plan.scenario
+    if (args.plan is None) == (args.model is None):
+        raise ValueError("give exactly one of --plan PLAN or --model DIR")
+    if args.model is not None:  # an SB3 run: same evaluation, through predict()
+        from planners.sb3 import load_policy
+
+        policy = load_policy(args.model)
+        scenario, args.view, args.policy = policy.scenario, "gym", f"{policy.algo}-{policy.mode}"
+        source = {"model": os.path.abspath(args.model)}
+    else:
+        args.plan = _plan_path(args.plan)
+        plan = load_plan(args.plan)
+        scenario = plan.scenario
+        source = {"plan": os.path.abspath(args.plan), "plan_margin": plan.margin}
     config = EvaluationConfig(episodes=args.episodes, seed=args.seed,
                               action_noise=args.action_noise, wind=args.wind,
                               start_jitter=args.start_jitter, goal_tolerance=args.goal_tolerance,
@@ -121,11 +134,11 @@ def run(args: argparse.Namespace) -> int:
     if args.wind is not None and len(args.wind) != scenario.dim:
         raise ValueError(f"--wind must have {scenario.dim} components for the {scenario.dim}-D "
                          f"scenario {scenario.name!r}, got {len(args.wind)}")
-    policy = POLICY_BUILDERS[args.policy](args, plan, scenario)
+    if args.model is None:
+        policy = POLICY_BUILDERS[args.policy](args, plan, scenario)
     report = evaluate_policy(policy, scenario, config, gif=args.gif)
-    out = args.out or os.path.dirname(os.path.abspath(args.plan))
-    path = write_evaluation(report, out, policy=args.policy, plan=os.path.abspath(args.plan),
-                            plan_margin=plan.margin)
+    out = args.out or (args.model or os.path.dirname(os.path.abspath(args.plan)))
+    path = write_evaluation(report, out, policy=args.policy, **source)
     a = report["aggregate"]
     print(f"{args.policy} on {scenario.name}: {config.episodes} episode(s), action noise "
           f"{config.action_noise}, wind {config.wind}, start jitter {config.start_jitter}")

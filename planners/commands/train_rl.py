@@ -1,0 +1,61 @@
+"""``tsymp train-rl``: train a PPO or SAC agent (stable-baselines3) on a scenario."""
+
+from __future__ import annotations
+
+import argparse
+
+from tsymp_env.builtins import make_scenario
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "train-rl", help="train a PPO or SAC agent (stable-baselines3) on a scenario",
+        description="Train PPO or SAC on the drone-swarm environment, decentralised with "
+                    "parameter sharing (--mode shared, one policy for every drone) or "
+                    "centralised (--mode central, the Gymnasium view). Writes DIR/model.zip, "
+                    "vecnormalize.pkl, run.json (scenario, reward settings, seeds), "
+                    "scenario.json, monitor.csv and training_curve.png. Needs the `rl` extra.")
+    parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
+                        help="built-in scenario name (see `tsymp scenarios`) or JSON file")
+    parser.add_argument("--agents", type=int, default=None, metavar="M",
+                        help="number of drones (room_swap only)")
+    parser.add_argument("--drag", type=float, default=None, metavar="K", help="drag coefficient")
+    parser.add_argument("--algo", choices=("ppo", "sac"), required=True)
+    parser.add_argument("--timesteps", type=int, default=300_000, metavar="N",
+                        help="training timesteps, one per drone-step in mode shared "
+                             "(default 300000)")
+    parser.add_argument("--mode", choices=("shared", "central"), default="shared",
+                        help="shared: one policy per drone (parameter sharing); central: one "
+                             "agent for the joint observation and action (default shared)")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                        help="stop after this much wall time")
+    parser.add_argument("--out", default=None, metavar="DIR",
+                        help="run directory (default runs/rl/<scenario>_<algo>_<mode>)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in DIR for --timesteps more steps")
+    parser.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        from planners.sb3 import train_rl
+    except ImportError as err:
+        raise RuntimeError(f"train-rl needs stable-baselines3 and torch: pip install "
+                           f"'tsymp[rl]' ({err})") from err
+
+    scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
+    out = args.out or f"runs/rl/{scenario.name}_{args.algo}_{args.mode}"
+    run_info = train_rl(scenario, algo=args.algo, timesteps=args.timesteps, mode=args.mode,
+                        seed=args.seed, out_dir=out, resume=args.resume,
+                        time_budget_s=args.time_budget, progress=not args.no_progress)
+    segment = run_info["segments"][-1]
+    print(f"trained {args.algo} ({args.mode}) on {scenario.name}: {segment['timesteps']} steps "
+          f"in {segment['seconds']:.1f} s (seed {segment['seed']}; run total "
+          f"{run_info['total_timesteps']} steps, {run_info['training_seconds']:.1f} s)")
+    print(f"wrote {out}/model.zip, run.json, monitor.csv, training_curve.png")
+    print(f"evaluate: tsymp evaluate --model {out}")
+    return 0
