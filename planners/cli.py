@@ -17,6 +17,8 @@ __all__ = ["main"]
 COMMANDS = (
     "planners.commands.scenarios",
     "planners.commands.rollout",
+    "planners.commands.plan",
+    "planners.commands.demo",
     "planners.commands.evaluate",
     "planners.commands.train_rl",
     "planners.commands.compare",

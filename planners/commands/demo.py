@@ -1,0 +1,36 @@
+"""``tsymp demo``: plan room_swap with 8 drones on the default preset, print metrics, write a GIF."""
+
+from __future__ import annotations
+
+import argparse
+
+from planners.commands.plan import add_plan_arguments, build_config, print_metrics, write_outputs
+from planners.solve import plan_scenario
+from tsymp_env.builtins import make_scenario
+
+__all__ = ["register", "run"]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    parser = sub.add_parser(
+        "demo", help="plan room_swap with 8 drones and write the GIF",
+        description="Plan the room swap with M = 8 drones on the default preset, print the "
+                    "metrics and write DIR/plan.npz, DIR/metrics.json and DIR/plan.gif.")
+    parser.add_argument("--out", default="runs/demo", metavar="DIR", help="output directory")
+    parser.add_argument("--agents", type=int, default=8, metavar="M", help="number of drones")
+    add_plan_arguments(parser)
+    parser.set_defaults(func=run, gif=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = make_scenario("room_swap", n_agents=args.agents)
+    config, name = build_config(args)
+    result = plan_scenario(scenario, config=config, seed=args.seed, margin=args.margin,
+                           progress=not args.no_progress)
+    result.plan.meta["preset"] = name
+    paths = write_outputs(result, args.out, gif=True)
+    print(f"demo: room_swap with {scenario.n_agents} drones, preset {name}:")
+    print_metrics(result.plan.meta["metrics"])
+    for path in paths.values():
+        print(f"wrote {path}")
+    return 0
