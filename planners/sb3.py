@@ -151,8 +151,9 @@ def _new_model(algo: str, venv: Any, config: RLConfig, seed: int) -> Any:
 
     arch = list(config.net_arch)
     if algo == "ppo":
+        rollout = config.ppo_n_steps * venv.num_envs  # a minibatch no larger than a rollout
         return PPO("MlpPolicy", venv, n_steps=config.ppo_n_steps,
-                   batch_size=config.ppo_batch_size, n_epochs=config.ppo_epochs,
+                   batch_size=min(config.ppo_batch_size, rollout), n_epochs=config.ppo_epochs,
                    gamma=config.gamma, learning_rate=config.learning_rate, seed=seed,
                    device="cpu", policy_kwargs={"net_arch": arch,
                                                 "log_std_init": config.ppo_log_std_init})

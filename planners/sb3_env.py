@@ -77,6 +77,19 @@ def make_central_vec_env(scenario: Scenario, n_envs: int, **env_kwargs: Any) -> 
                         for _ in range(n_envs)])
 
 
+_BATCHED: dict[Any, tuple[Any, Any]] = {}
+
+
+def _batched(core: Any) -> tuple[Any, Any]:
+    """jit(vmap) of the core's reset and step, shared by adapters of one compiled core
+    (``DroneSwarmEnv`` shares one core between envs of equal configuration)."""
+    if core not in _BATCHED:
+        if len(_BATCHED) >= 32:
+            _BATCHED.pop(next(iter(_BATCHED)))
+        _BATCHED[core] = jax.jit(jax.vmap(core.reset)), jax.jit(jax.vmap(core.step))
+    return _BATCHED[core]
+
+
 class SharedSwarmVecEnv(VecEnv):
     """Every drone of `n_copies` copies of ``DroneSwarmEnv`` as one SB3 ``VecEnv`` slot.
 
@@ -117,8 +130,7 @@ class SharedSwarmVecEnv(VecEnv):
         obs_space = self.env.observation_space(self.env.possible_agents[0])
         act_space = gymnasium.spaces.Box(-1.0, 1.0, (self.scenario.dim,), dtype=np.float32)
         super().__init__(n_copies * self.n_agents, obs_space, act_space)
-        self._reset_fn = jax.jit(jax.vmap(core.reset))
-        self._step_fn = jax.jit(jax.vmap(core.step))
+        self._reset_fn, self._step_fn = _batched(core)
         self._dtype = jnp.zeros(()).dtype
         self._rng = np.random.default_rng()
         self._state = None

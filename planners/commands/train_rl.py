@@ -30,6 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="shared: one policy per drone (parameter sharing); central: one "
                              "agent for the joint observation and action (default shared)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--n-copies", type=int, default=None, metavar="N",
+                        help="swarm copies stepped together (default 16 for PPO, 4 for SAC)")
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="stop after this much wall time")
     parser.add_argument("--out", default=None, metavar="DIR",
@@ -47,10 +49,13 @@ def run(args: argparse.Namespace) -> int:
         raise RuntimeError(f"train-rl needs stable-baselines3 and torch: pip install "
                            f"'tsymp[rl]' ({err})") from err
 
+    from planners.sb3 import RLConfig
+
     scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
+    config = RLConfig(n_copies=args.n_copies)
     out = args.out or f"runs/rl/{scenario.name}_{args.algo}_{args.mode}"
     run_info = train_rl(scenario, algo=args.algo, timesteps=args.timesteps, mode=args.mode,
-                        seed=args.seed, out_dir=out, resume=args.resume,
+                        seed=args.seed, out_dir=out, resume=args.resume, config=config,
                         time_budget_s=args.time_budget, progress=not args.no_progress)
     segment = run_info["segments"][-1]
     print(f"trained {args.algo} ({args.mode}) on {scenario.name}: {segment['timesteps']} steps "
