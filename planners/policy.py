@@ -214,16 +214,17 @@ class _PolicyBase:
 class PlanReplayPolicy(_PolicyBase):
     """Open loop: holds the plan's control over each environment step, ignoring the state.
 
-    The held control is the plan's control averaged over the step (``sampling``
-    "average"): it tracks best of the three samplings (second order in dt, exact
-    velocities without drag); see :mod:`planners.reference` and the measured
-    comparison in ``docs/readme_policies.md``.
+    The held control is the plan's control at the middle of the step (``sampling``
+    "midpoint"): of the three samplings it tracks best across plans, second order in
+    dt for smooth plans and exact for plans held piecewise constant on a coarser
+    grid; see :mod:`planners.reference` and the measured comparison in
+    ``docs/readme_policies.md``.
 
     Args:
         plan: The plan to replay.
         env: The environment it will act in (checked against the plan; its dt is used).
         dt: Step length when no `env` is given (default T / 200, the environment's).
-        sampling: "average", "midpoint" or "start".
+        sampling: "midpoint" (default), "average" or "start".
 
     Raises:
         ValueError: If the plan does not match `env` (agents, dimension, horizon,
@@ -231,7 +232,7 @@ class PlanReplayPolicy(_PolicyBase):
     """
 
     def __init__(self, plan: Plan, env: Any = None, *, dt: float | None = None,
-                 sampling: str = "average"):
+                 sampling: str = "midpoint"):
         self.plan, self.sampling = plan, sampling
         self._configure(plan.scenario, env, dt, 1, plan.margin)
         self.reference = resample_plan(plan, self.dt, self.n_steps, sampling=sampling)
@@ -271,7 +272,7 @@ class PlanTrackingPolicy(_PolicyBase):
 
     def __init__(self, plan: Plan, env: Any = None, *, dt: float | None = None,
                  n_substeps: int = 1, q_position: float = 100.0, q_velocity: float = 10.0,
-                 r: float = 1.0, terminal_scale: float = 10.0, sampling: str = "average"):
+                 r: float = 1.0, terminal_scale: float = 10.0, sampling: str = "midpoint"):
         for key, value, strict in (("q_position", q_position, True), ("q_velocity", q_velocity,
                                    False), ("r", r, True), ("terminal_scale", terminal_scale,
                                                            False)):
@@ -346,7 +347,7 @@ class ReplanningPolicy(_PolicyBase):
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, dt: float | None = None,
-                 n_substeps: int = 1, sampling: str = "average",
+                 n_substeps: int = 1, sampling: str = "midpoint",
                  **tracking: float):
         if not callable(getattr(planner, "plan", None)):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "

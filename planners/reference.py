@@ -7,14 +7,19 @@ to hold over every step.
 
 Control sampling (``sampling``), measured in ``docs/readme_policies.md``:
 
-- ``"average"`` (default): the mean of the plan's control over the step,
+- ``"midpoint"`` (default): u(t_k + dt/2), the plan's control at the step's middle
+  (linear interpolation on the plan grid). Second order in dt for a smooth plan
+  (TSympOCNet's u = B^T p), and exact for a plan whose control is itself held
+  piecewise constant on a grid the environment's steps subdivide (the IPOPT
+  baseline's), because the middle of a step never sits on a jump.
+- ``"average"``: the mean of the plan's control over the step,
   (1/dt) int_{t_k}^{t_k + dt} u(s) ds, integrated exactly for the piecewise-linear
-  control of the plan grid. Without drag it makes the velocity exact at every step
-  end and the position error second order in dt.
-- ``"midpoint"``: u(t_k + dt/2); second order as well, equal to the average for a
-  control linear in time.
-- ``"start"``: u(t_k), the value at the step's start; first order (the velocity
-  error accumulates over the steps).
+  control of the plan grid. Second order for a smooth plan (and exact velocities
+  without drag), but it smears the jumps of a piecewise-constant plan over the
+  plan-grid interval around them (measured: 4e-3 terminal error on an IPOPT
+  room_swap plan, against 6e-7 for the midpoint).
+- ``"start"``: u(t_k), the value at the step's start; first order for a smooth plan
+  (the velocity error accumulates over the steps).
 
 The planned state between plan grid points is a cubic Hermite interpolant
 (positions with the planned velocities as slopes, velocities with the planned
@@ -34,7 +39,7 @@ from tsymp_env.scenario import Scenario
 
 __all__ = ["SAMPLINGS", "PlanReference", "check_plan_matches", "resample_plan"]
 
-SAMPLINGS = ("average", "midpoint", "start")
+SAMPLINGS = ("midpoint", "average", "start")
 
 
 class PlanReference(NamedTuple):
@@ -77,7 +82,7 @@ def _linear(times: np.ndarray, values: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 
 def resample_plan(plan: Plan, dt: float, n_steps: int, *, t0: float = 0.0,
-                  sampling: str = "average") -> PlanReference:
+                  sampling: str = "midpoint") -> PlanReference:
     """Samples `plan` on the grid t0 + k dt (k = 0..n_steps).
 
     Args:

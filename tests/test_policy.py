@@ -37,7 +37,7 @@ def _fly(policy, env, seed=0):
 def test_replay_reproduces_the_plan_with_the_order_of_its_sampling():
     scenario = parallel_lanes(3, drag=1.0)
     plan = cubic_plan(scenario, 4001)  # dynamically exact (u = w'' + k v|v|)
-    errors = {"average": [], "start": []}
+    errors = {"midpoint": [], "average": [], "start": []}
     for n in (25, 50, 100):
         env = lanes_env(3, 1.0, dt=scenario.horizon / n)
         exact = cubic_plan(scenario, n + 1).positions  # the plan at the step times
@@ -45,9 +45,39 @@ def test_replay_reproduces_the_plan_with_the_order_of_its_sampling():
             flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling), env)
             errs.append(np.abs(flown.positions - exact).max())
     order = {s: np.log2(np.array(e[:-1]) / np.array(e[1:])) for s, e in errors.items()}
-    assert np.all(order["average"] > 1.8), errors  # second order: error ~ dt^2
+    assert np.all(order["midpoint"] > 1.8), errors  # second order: error ~ dt^2
+    assert np.all(order["average"] > 1.8), errors
     assert np.all(np.abs(order["start"] - 1.0) < 0.2), errors  # first order
-    assert errors["average"][-1] < 2e-4
+    assert errors["midpoint"][-1] < 2e-4
+
+
+def _held_plan(scenario, n_intervals, per_interval=10):
+    """Drag-free plan whose control is held on n_intervals (as the IPOPT baseline's)."""
+    from planners.plan import Plan
+
+    smooth = cubic_plan(scenario, 2 * n_intervals + 1)
+    held = smooth.controls[1::2]  # the cubic's control at each interval's middle
+    h = scenario.horizon / n_intervals
+    s = np.linspace(0.0, h, per_interval + 1)[:-1, None, None]
+    w, v, ws, vs, us = scenario.starts, scenario.start_velocities, [], [], []
+    for u in held:
+        ws.append(w + v * s + 0.5 * u * s**2)
+        vs.append(v + u * s)
+        us.append(np.broadcast_to(u, ws[-1].shape))
+        w, v = w + v * h + 0.5 * u * h**2, v + u * h
+    ws, vs, us = (np.concatenate(a + [b[None]]) for a, b in ((ws, w), (vs, v), (us, held[-1])))
+    times = np.linspace(0.0, scenario.horizon, len(ws))
+    return Plan(times, ws, vs, us, np.concatenate([us, us], -1), smooth.meta), ws[-1]
+
+
+def test_midpoint_replays_a_piecewise_constant_plan_exactly_and_average_does_not():
+    env = lanes_env(3)  # dt = T / 200: two steps per plan interval
+    plan, final = _held_plan(env.scenario, 100)
+    end = {}
+    for sampling in ("midpoint", "average"):
+        flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling), env)
+        end[sampling] = np.abs(flown.positions[-1] - final).max()
+    assert end["midpoint"] < 1e-5 and end["average"] > 100 * end["midpoint"], end
 
 
 def test_sampling_average_is_exact_for_velocities_without_drag():
