@@ -126,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="runs/benchmark_policies",
                         help="where computed plans are saved")
     parser.add_argument("--results", default=RESULTS, help="JSON output")
+    parser.add_argument("--merge", action="store_true",
+                        help="keep the other scenarios already in --results")
     parser.add_argument("--quick", action="store_true",
                         help="2 episodes, room_swap only, 5%% planner steps")
     args = parser.parse_args(argv)
@@ -172,6 +174,17 @@ def main(argv: list[str] | None = None) -> int:
                   f"{values['terminal_error']:.3g}, velocity error "
                   f"{values['terminal_velocity_error']:.3g}")
     results["table"] = rows
+    if args.merge and os.path.exists(args.results):
+        # Keep the other scenarios of an earlier run (each keeps its own settings).
+        with open(args.results, encoding="utf-8") as f:
+            old = json.load(f)
+        kept = {k: v for k, v in old.get("scenarios", {}).items() if k not in args.scenarios}
+        for entry in kept.values():
+            entry.setdefault("settings", old.get("settings"))
+        results["scenarios"] = {**kept, **results["scenarios"]}
+        results["table"] = [r for r in old.get("table", []) if r["scenario"] in kept] + rows
+    for name in args.scenarios:
+        results["scenarios"][name]["settings"] = vars(args)
     os.makedirs(os.path.dirname(os.path.abspath(args.results)), exist_ok=True)
     tmp = args.results + ".tmp"
     with open(tmp, "w", encoding="utf-8") as f:
