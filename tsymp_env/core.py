@@ -245,6 +245,7 @@ class SwarmCore:
         reward = (-self.control_weight * cost - self.collision_penalty * collided
                   - jnp.where(last, terminal, 0.0))
         reward = jnp.where(alive, reward, 0.0)
+        v = jnp.where(terminated[:, None], 0.0, v)  # a crashed drone stops where it is
         new_state = EnvState(positions=w, velocities=v, step=step, alive=alive & ~terminated,
                              running_cost=state.running_cost + cost)
         return new_state, StepOutput(obs=obs, reward=reward, clearance=clearance,
