@@ -53,6 +53,7 @@ def plot_training_curve(monitor_csv: str | os.PathLike[str], out_png: str | os.P
     t = cols["timesteps"]
     axes[0].plot(t, cols["r"], ".", alpha=0.15, ms=2)
     axes[0].plot(t, _rolling(cols["r"], window))
+    axes[0].set_yscale("symlog", linthresh=1.0)  # early crashes dwarf the late returns
     axes[0].set(xlabel="timesteps", ylabel="episode return", title="return")
     if "final_goal_distance" in cols:
         g = cols["final_goal_distance"]
