@@ -293,3 +293,74 @@ def test_resample_refuses_a_grid_outside_the_plan():
     plan = cubic_plan(parallel_lanes(2), 101)
     with pytest.raises(ValueError, match="leaves the plan's time span"):
         resample_plan(plan, 0.1, 150)
+
+
+def test_replanning_rejects_unconverged_and_colliding_plans():
+    scenario = parallel_lanes(3)
+
+    class Bad(CubicPlanner):
+        def __init__(self, kind):
+            super().__init__()
+            self.kind = kind
+
+        def plan(self, scenario, warm_start=None):
+            plan, warm = super().plan(scenario, warm_start)
+            if self.kind == "unconverged":
+                plan.meta["metrics"] = {"converged": False, "status": "Infeasible"}
+            else:  # every drone flies to the first drone's goal
+                plan = plan._replace(positions=np.broadcast_to(
+                    plan.positions[:, :1], plan.positions.shape).copy())
+            return plan, warm
+
+    env = lanes_env(3)
+    for kind, match in (("unconverged", "did not converge"), ("colliding", "least clearance")):
+        policy = ReplanningPolicy(Bad(kind), plan=cubic_plan(scenario, 501), env=env, every=80)
+        flown = _fly(policy, env)
+        assert policy.stats["replan_rejected"] == 2 and policy.stats["replans"] == 0
+        assert match in policy.stats["failures"][0]
+        assert np.linalg.norm(flown.positions[-1] - scenario.goals, axis=-1).max() < 1e-4
+
+
+def test_replanning_with_the_ipopt_baseline_end_to_end():
+    pytest.importorskip("casadi")
+    from planners.replan import make_replanner
+
+    env = lanes_env(3, action_noise=0.02, wind=[0.01, -0.005])
+    plan = cubic_plan(env.scenario, 501, margin=0.005)
+    planner, warm = make_replanner("ipopt", plan, n_intervals=20, time_limit=10.0)
+    policy = ReplanningPolicy(planner, plan=plan, warm_start=warm, env=env, every=70)
+    flown = _fly(policy, env, 2)
+    assert policy.stats["replans"] == 2, policy.stats  # steps 70 and 140
+    assert np.linalg.norm(flown.positions[-1] - env.scenario.goals, axis=-1).max() < 5e-3
+
+
+def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
+    from planners.replan import make_replanner
+
+    plan = cubic_plan(parallel_lanes(2), 101, margin=0.004)
+    plan.meta.update(planner="tsympocnet", config={}, eps=2e-6, l=5e-4)
+    planner, warm = make_replanner("tsympocnet", plan, steps=40, params="PARAMS")
+    assert warm == "PARAMS" and planner.margin == 0.004
+    c = planner.config
+    assert (c.stages, c.adam_steps, c.lbfgs_steps, c.warmup) == (1, 40, 0, False)
+    assert (c.eps0, c.l0) == (2e-6, 5e-4)
+    with pytest.raises(ValueError, match="`kind` must be one of"):
+        make_replanner("rrt", plan)
+    with pytest.raises(ValueError, match="`steps` must be an int >= 1"):
+        make_replanner("tsympocnet", plan, steps=0)
+
+
+@pytest.mark.slow
+def test_replanning_with_tsympocnet_end_to_end():
+    from planners.replan import make_replanner
+    from planners.solve import plan_scenario
+    from planners.tsympocnet.config import preset
+
+    env = lanes_env(2, action_noise=0.02)
+    config = preset("fast").replace(stages=1, adam_steps=100, lbfgs_steps=0, chunk=50)
+    first = plan_scenario(env.scenario, config=config, margin=0.005)
+    planner, warm = make_replanner("tsympocnet", first.plan, steps=50, params=first.params)
+    policy = ReplanningPolicy(planner, plan=first.plan, warm_start=warm, env=env, every=100)
+    flown = _fly(policy, env, 0)
+    assert policy.stats["replans"] == 1, policy.stats
+    assert np.linalg.norm(flown.positions[-1] - env.scenario.goals, axis=-1).max() < 5e-3
