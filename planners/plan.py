@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -115,7 +116,7 @@ def load_plan(path: str | os.PathLike[str]) -> Plan:
     path = os.fspath(path)
     try:
         data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as err:
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
         raise _fail(path, f"cannot read as .npz: {err}") from err
     with data:
         keys = set(data.files)

@@ -1,0 +1,42 @@
+"""The PINN baseline on the shared trainer: trains, honours the boundary by penalty, plans."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from planners.pinn import pinn_model
+from planners.problem import ControlProblem
+from planners.solve import plan_scenario
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.train import Trainer, train
+from tsymp_env.builtins import make_scenario
+
+CFG = TSympOCNetConfig(pinn_width=16, pinn_depth=2, stages=1, adam_steps=300, lbfgs_steps=0,
+                       n_times=32, latent_grid=101, chunk=100, learning_rate=1e-2,
+                       activation="tanh")
+
+
+def test_pinn_learns_boundary_and_lowers_loss():
+    s = make_scenario("single_obstacle")
+    prob = ControlProblem.from_scenario(s)
+    model = pinn_model(prob, CFG)
+    tr = Trainer(model, prob, CFG)
+    data = tr.stage_data(prob, CFG.eps0, CFG.l0)
+    init = model.init(jax.random.PRNGKey(0))
+    loss0 = float(tr.evaluate(init, data)[0])
+    result = train(prob, CFG, pinn_model, key=jax.random.PRNGKey(0))
+    loss1 = float(tr.evaluate(result.params, data)[0])
+    assert loss1 < loss0 / 10
+    x, *_ = jax.jit(lambda p: model.trajectory(p, data.latent, jnp.asarray([0.0, 10.0])))(
+        result.params)
+    # boundary held by the penalty only: close, not exact
+    err = np.abs(np.asarray(x) - np.stack([prob.x0, prob.xT]))
+    assert err.max() < 0.1
+
+
+def test_plan_with_pinn_method():
+    res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
+                        n_times=51)
+    assert res.plan.meta["planner"] == "pinn"
+    assert res.plan.positions.shape == (51, 1, 2)
+    assert res.plan.meta["metrics"]["terminal_error"] > 0  # not exact by construction
