@@ -111,7 +111,7 @@ class DroneSwarmGymEnv(gymnasium.Env):
             raise ValueError(f"`action` must have shape ({m * d},), got shape {a.shape}")
         if not np.all(np.isfinite(a)):
             bad = int(np.flatnonzero(~np.isfinite(a))[0])
-            raise ValueError(f"`action` must be finite, got {a[bad]!r} at index {bad} "
+            raise ValueError(f"`action` must be finite, got {float(a[bad])!r} at index {bad} "
                              f"(drone_{bad // d})")
         controls = (np.clip(a, -1.0, 1.0) * self.scenario.max_acceleration).reshape(m, d)
         packed = self._env._advance(controls.astype(np.float32))
