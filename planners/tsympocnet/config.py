@@ -246,8 +246,8 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         adam_steps=100_000, warmup=True),
     # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see readme_planner.md.
     "fast": _PUBLISHED_ROOM.replace(
-        stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.05, lbfgs_steps=300,
-        chunk=500),
+        hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
+        lbfgs_steps=0, chunk=500),
 }
 
 
