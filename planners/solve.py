@@ -1,4 +1,4 @@
-"""The planner's public API: :func:`plan_scenario`, :class:`TSympOCNetPlanner`, :func:`plan_metrics`.
+"""The public API of the planner: `plan_scenario`, `TSympOCNetPlanner`, `plan_metrics`.
 
 ``plan_scenario`` builds the control problem of a scenario (the drones' radius
 inflated by ``margin``), trains TSympOCNet or the PINN baseline, evaluates it on
@@ -20,7 +20,8 @@ import numpy as np
 from planners.pinn import pinn_model
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan, validate_plan
 from planners.problem import ControlProblem
-from planners.tsympocnet.config import TSympOCNetConfig, preset as get_preset
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.config import preset as get_preset
 from planners.tsympocnet.loss import hamiltonian_residuals, tsympocnet_model, uniform_times
 from planners.tsympocnet.train import TrainResult, train
 from tsymp_env.builtins import make_scenario

@@ -7,8 +7,12 @@ import pytest
 import scipy.linalg
 
 from planners.problem import ControlProblem
-from planners.tsympocnet.latent import (agent_lqr, hamiltonian_matrix, interpolate_latent,
-                                        solve_latent)
+from planners.tsympocnet.latent import (
+    agent_lqr,
+    hamiltonian_matrix,
+    interpolate_latent,
+    solve_latent,
+)
 from tsymp_env.builtins import make_scenario
 
 

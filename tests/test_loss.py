@@ -10,8 +10,12 @@ from planners.problem import ControlProblem
 from planners.tsympocnet import network
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import agent_lqr, hamiltonian_matrix, solve_latent
-from planners.tsympocnet.loss import (physics_loss, sample_times, tsympocnet_model,
-                                      tsympocnet_trajectory)
+from planners.tsympocnet.loss import (
+    physics_loss,
+    sample_times,
+    tsympocnet_model,
+    tsympocnet_trajectory,
+)
 from tsymp_env.builtins import make_scenario
 
 

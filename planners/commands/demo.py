@@ -1,4 +1,4 @@
-"""``tsymp demo``: plan room_swap with 8 drones on the default preset, print metrics, write a GIF."""
+"""``tsymp demo``: plan room_swap with 8 drones (default preset), print metrics, write a GIF."""
 
 from __future__ import annotations
 

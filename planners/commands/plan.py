@@ -99,6 +99,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"planned {scenario.name} ({scenario.n_agents} drones) with {args.method}, "
           f"preset {name}:")
     print_metrics(result.plan.meta["metrics"])
-    for kind, path in paths.items():
+    for path in paths.values():
         print(f"wrote {path}")
     return 0

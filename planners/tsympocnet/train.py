@@ -30,8 +30,12 @@ import numpy as np
 import optax
 
 from planners.problem import ControlProblem
-from planners.tsympocnet.checkpoint import (CHECKPOINT_NAME, load_checkpoint,
-                                            read_checkpoint_meta, save_checkpoint)
+from planners.tsympocnet.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    read_checkpoint_meta,
+    save_checkpoint,
+)
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import LatentTrajectory, solve_latent
 from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_times
@@ -313,8 +317,8 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
                         f"float64, or check the initial parameters")
                 if bar is not None:
                     bar.update(ran)
-                    bar.set_postfix(stage=f"{task.phase[0]}{task.stage}", loss=f"{entry['loss']:.3e}",
-                                    h_min=f"{entry['h_min']:.2e}")
+                    bar.set_postfix(stage=f"{task.phase[0]}{task.stage}",
+                                    loss=f"{entry['loss']:.3e}", h_min=f"{entry['h_min']:.2e}")
                 finished = int(state.step) >= task.steps
                 if ckpt and (done_steps - last_saved >= config.checkpoint_every or finished):
                     save_checkpoint(ckpt, state, {
