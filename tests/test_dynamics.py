@@ -44,7 +44,7 @@ def test_k0_constant_control_is_exact(seed):
 def test_drag_converges_at_fourth_order(k):
     with jax.enable_x64(True):
         def rhs(_, x):
-            w, v = x[:6].reshape(3, 2), x[6:].reshape(3, 2)
+            v = x[6:].reshape(3, 2)
             return np.concatenate([v.ravel(), (U - k * v * np.abs(v)).ravel()])
 
         ref = solve_ivp(rhs, (0.0, 1.0), np.concatenate([W0.ravel(), V0.ravel()]),

@@ -11,7 +11,7 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test, seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from tsymp_env import ENV_ID, Box, DroneSwarmEnv, Scenario, make_scenario
+from tsymp_env import ENV_ID, DroneSwarmEnv, Scenario, make_scenario
 
 
 @pytest.fixture(autouse=True)
@@ -197,10 +197,10 @@ def test_equal_seeds_give_equal_rollouts_and_other_seeds_differ():
             trace.append(np.concatenate(list(obs.values()) + [np.array(list(r.values()))]))
         return np.concatenate(trace), e.state()
 
-    (a1, s1), (a2, s2), (b, sb) = run(7), run(7), run(8)
+    (a1, s1), (a2, s2), (b1, sb) = run(7), run(7), run(8)
     np.testing.assert_array_equal(a1, a2)
     np.testing.assert_array_equal(s1, s2)
-    assert not np.array_equal(s1, sb)
+    assert not np.array_equal(s1, sb) and not np.array_equal(a1, b1)
 
 
 def test_reset_without_seed_continues_the_generator():
