@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from planners.commands.plan import add_plan_arguments, build_config, print_metrics, write_outputs
+from planners.commands.plan import (add_plan_arguments, build_config, enable_compile_cache,
+                                    print_metrics, write_outputs)
 from planners.solve import plan_scenario
 from tsymp_env.builtins import make_scenario
 
@@ -23,6 +24,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    enable_compile_cache()
     scenario = make_scenario("room_swap", n_agents=args.agents)
     config, name = build_config(args)
     result = plan_scenario(scenario, config=config, seed=args.seed, margin=args.margin,

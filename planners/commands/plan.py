@@ -12,7 +12,23 @@ from planners.solve import DEFAULT_PRESET, METHODS, PlanResult, plan_scenario
 from planners.tsympocnet.config import PRESETS, load_config, preset
 from tsymp_env.builtins import make_scenario
 
-__all__ = ["add_plan_arguments", "register", "run", "write_outputs"]
+__all__ = ["add_plan_arguments", "enable_compile_cache", "register", "run", "write_outputs"]
+
+
+def enable_compile_cache() -> None:
+    """Turns on JAX's persistent compilation cache for the command line.
+
+    Compiling the training program takes a large share of a short run on a CPU; the
+    cache makes a repeated ``tsymp plan``/``tsymp demo`` skip it. The directory is
+    ``$TSYMP_JAX_CACHE`` (set it to ``0`` to disable), default ``~/.cache/tsymp/jax``.
+    """
+    path = os.environ.get("TSYMP_JAX_CACHE", os.path.join("~", ".cache", "tsymp", "jax"))
+    if path in ("", "0"):
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", os.path.expanduser(path))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
@@ -88,6 +104,7 @@ def print_metrics(metrics: dict[str, Any]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    enable_compile_cache()
     scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
     config, name = build_config(args)
     result = plan_scenario(scenario, method=args.method, config=config, seed=args.seed,
