@@ -58,7 +58,8 @@ class RLConfig:
             T / this); the agent is evaluated at the evaluation's dt (default T / 200)
             with the same observation, a feedback law u(obs). 50 steps make the
             terminal reward 4x closer in steps than 200 and train 4x more episodes.
-        n_copies: Copies of the swarm stepped together (None: 16 for PPO, 4 for SAC).
+        n_copies: Copies of the swarm stepped together (None: 16 for PPO, 8 for SAC;
+            SAC takes one gradient step per step of all copies).
         gamma: Discount factor.
         learning_rate: Adam step size.
         net_arch: Hidden layer widths of the policy and value networks.
@@ -119,7 +120,7 @@ class RLConfig:
 
     def copies(self, algo: str) -> int:
         """Swarm copies per training step for `algo`."""
-        return self.n_copies or (16 if algo == "ppo" else 4)
+        return self.n_copies or (16 if algo == "ppo" else 8)
 
     def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
         """``DroneSwarmEnv`` keyword arguments of training (the reward settings)."""
@@ -203,7 +204,8 @@ def _write_json(path: str, data: dict[str, Any]) -> None:
 def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 300_000,
              mode: str = "shared", seed: int = 0, out_dir: str | os.PathLike[str] = "runs/rl",
              resume: bool = False, config: RLConfig | None = None,
-             time_budget_s: float | None = None, progress: bool = True) -> dict[str, Any]:
+             time_budget_s: float | None = None, progress: bool = True,
+             torch_threads: int | None = 1) -> dict[str, Any]:
     """Trains PPO or SAC on `scenario` and writes the run directory (see the module).
 
     Args:
@@ -220,6 +222,10 @@ def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 30
         config: Training settings (default :class:`RLConfig`); ignored on resume.
         time_budget_s: Stop this segment after this many seconds of wall time.
         progress: Show a progress bar.
+        torch_threads: Torch intra-op threads while training (restored afterwards); one
+            thread is several times faster for these small networks on a loaded machine
+            (SAC on single_obstacle, this 2-core machine under load: 17 steps per second
+            with torch's default threads, 69 with one). None: leave as is.
 
     Returns:
         The contents of ``run.json``.
@@ -287,16 +293,25 @@ def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 30
         model.set_random_seed(seed)
     else:
         model = _new_model(algo, venv, cfg, seed)
+    import torch
+
+    threads = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
     before = model.num_timesteps
     start = time.perf_counter()
-    model.learn(timesteps, callback=_callback(timesteps, time_budget_s, progress),
-                reset_num_timesteps=not resume)
+    try:
+        model.learn(timesteps, callback=_callback(timesteps, time_budget_s, progress),
+                    reset_num_timesteps=not resume)
+    finally:
+        torch.set_num_threads(threads)
     seconds = time.perf_counter() - start
     model.save(os.path.join(out, "model.zip"))
     if cfg.normalize:
         venv.save(norm_path)
     venv.close()
     run["segments"].append({"seed": seed, "timesteps": int(model.num_timesteps - before),
+                            "torch_threads": torch_threads,
                             "requested_timesteps": timesteps, "seconds": seconds,
                             "time_budget_s": time_budget_s, "resumed": bool(resume)})
     run["total_timesteps"] = int(model.num_timesteps)

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "agent for the joint observation and action (default shared)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
     parser.add_argument("--n-copies", type=int, default=None, metavar="N",
-                        help="swarm copies stepped together (default 16 for PPO, 4 for SAC)")
+                        help="swarm copies stepped together (default 16 for PPO, 8 for SAC)")
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="stop after this much wall time")
     parser.add_argument("--out", default=None, metavar="DIR",
