@@ -448,8 +448,8 @@ class _Transcription:
         return (np.concatenate([lx.ravel(order="F"), lu.ravel(order="F")]),
                 np.concatenate([ux.ravel(order="F"), -lu.ravel(order="F")]))
 
-    def solve(self, z0: np.ndarray, lam_g0: np.ndarray | None, time_limit: float | None
-              ) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    def solve(self, z0: np.ndarray, lam_g0: np.ndarray | None, time_limit: float | None,
+              mu_init: float | None = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
         ca, cfg = self.ca, self.config
         lazy = ca.vertcat(*self.lazy.values()) if self.lazy else ca.SX(0, 1)
         g = ca.vertcat(self.init, self.cont, self.fixed, lazy)
@@ -462,6 +462,8 @@ class _Transcription:
                 "ipopt.tol": cfg.tol, "ipopt.max_iter": cfg.max_iter,
                 "ipopt.print_level": 5 if cfg.verbose else 0, "print_time": False,
                 "ipopt.sb": "yes"}
+        if mu_init is not None:
+            opts["ipopt.mu_init"] = mu_init
         if time_limit is not None:
             opts["ipopt.max_wall_time"] = max(float(time_limit), 1.0)
         if lam_g0 is not None and not cfg.warm_start_duals:
@@ -563,7 +565,9 @@ def _solve(scenario: Scenario, config: CollocationConfig,
         if remaining is not None and remaining <= 0:
             status = "Maximum_WallTime_Exceeded"
             break
-        z, lam, stats = tr.solve(z, lam, remaining)
+        # A warm start is close to a solution: a small barrier parameter keeps it there.
+        mu = 1e-4 if warm_start is not None and lam is None else None
+        z, lam, stats = tr.solve(z, lam, remaining, mu)
         X, U = tr.split(z)
         status, success = str(stats["return_status"]), bool(stats["success"])
         iterations += int(stats["iter_count"])
