@@ -39,7 +39,6 @@ cores are not oversubscribed.
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import asdict, dataclass
