@@ -1,0 +1,291 @@
+"""Reproduces the paper's section 4.1 and 4.2 experiments on this machine.
+
+Experiments (``ORIGINAL_CODE.md`` sections 4-7):
+
+- ``single``: one drone round the circle, drag k = 0, 1, 2. Checks: the path avoids
+  the obstacle (min obstacle clearance >= 0) and the shooting validator agrees
+  (max position gap below 1e-2).
+- ``four``: four drones corner to corner round the circle, cost 1/2(|u|^2 + |v|^2),
+  with the warm-up, 5 seeds. Reports each seed's cost, whether it reached the
+  symmetric rotating solution, and the shooting gap.
+- ``room``: room swap with M = 8 and 16, 10 seeds each, TSympOCNet and PINN:
+  mean and standard deviation of cost, D and runtime, beside the published table.
+
+"Symmetric rotating" is measured, not eyeballed: the scenario is invariant under the
+clockwise quarter turn R(x, y) = (y, -x), which maps drone i's start and goal to drone
+i+1's (corners in the order of :mod:`tsymp_env.builtins`). A solution is symmetric
+when w_{i+1}(t) = R w_i(t) for all i and t; the benchmark reports
+``symmetry_error = max_{t,i} |w_{i+1}(t) - R w_i(t)|`` and calls the solution symmetric
+rotating when it is below the drone radius C_d = 0.05 and every drone turns the same
+way round the centre (the angular momenta w_i x v_i share one sign at mid-course).
+The asymmetric local optima (one pair passes first, the other waits) break the
+symmetry by far more than C_d.
+
+Presets (``--preset``): ``fast`` (default) uses the planner's ``fast`` preset for the
+room swap and the published per-scenario presets with the steps scaled by ``--scale``
+for the circle scenarios; ``published`` uses the published presets unscaled (hours
+on a CPU). ``--quick`` runs fewer seeds (2 per cell) for a smoke test.
+
+Usage::
+
+    .venv/bin/python benchmarks/reproduce_paper.py --quick
+    .venv/bin/python benchmarks/reproduce_paper.py --parts room --seeds 10
+
+Writes ``benchmarks/results/reproduce_paper.json`` (``--out``) and prints the table.
+Runtimes come from this machine (2 shared CPU cores), not the paper's H100.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from planners.shooting import validate_by_shooting
+from planners.solve import plan_scenario
+from planners.tsympocnet.config import TSympOCNetConfig, preset
+from tsymp_env.builtins import make_scenario
+
+PUBLISHED = {  # ORIGINAL_CODE.md section 7: (runtime s, L, D) mean and std
+    (8, "pinn"): ((338, 2), (0.080, 0.007), (-1e-4, 2e-4)),
+    (16, "pinn"): ((338, 2), (0.175, 0.013), (-4e-4, 6e-4)),
+    (8, "tsympocnet"): ((465, 2), (0.072, 0.0003), (0.0, 0.0)),
+    (16, "tsympocnet"): ((504, 2), (0.152, 0.006), (0.0, 0.0)),
+}
+LOWER_BOUND = {8: 0.072, 16: 0.132}  # straight rest-to-rest cubics, collisions ignored
+GAP_TARGET = 1e-2
+QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (x, y) -> (y, -x), clockwise
+
+
+def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
+    cfg = preset(f"published-{name}")
+    return cfg if args.preset == "published" else cfg.scaled(args.scale)
+
+
+def room_config(method: str, args: argparse.Namespace) -> TSympOCNetConfig:
+    if args.preset == "fast":
+        cfg = preset("fast")
+    else:
+        cfg = preset("published-room_swap")
+        cfg = cfg.replace(learning_rate=1e-3) if method == "pinn" else cfg  # PINN lr published
+    return cfg if args.room_scale == 1.0 else cfg.scaled(args.room_scale)
+
+
+def shooting_check(plan: Any) -> dict[str, Any]:
+    """Single shooting from the plan's p(0); multiple shooting from its (x, p) if that fails."""
+    out: dict[str, Any] = {}
+    for segments in (1, 10, 20):
+        rep = validate_by_shooting(plan, segments=segments, max_iterations=40)
+        out = {"segments": segments, "converged": rep.converged,
+               "residual_norm": rep.residual_norm,
+               "initial_residual_norm": rep.initial_residual_norm,
+               "max_position_gap": rep.max_position_gap, "max_costate_gap": rep.max_costate_gap,
+               "iterations": rep.iterations, "runtime_s": rep.runtime_s, "message": rep.message,
+               "eps": rep.eps, "l": rep.l}
+        if rep.converged:
+            break
+    out["agrees"] = bool(out["converged"] and out["max_position_gap"] < GAP_TARGET)
+    return out
+
+
+def symmetry(positions: np.ndarray, velocities: np.ndarray) -> dict[str, Any]:
+    """Quarter-turn symmetry error and turning sense of a four-drone trajectory (K, 4, 2)."""
+    rotated = positions @ QUARTER_TURN.T
+    error = float(np.max(np.linalg.norm(np.roll(positions, -1, axis=1) - rotated, axis=-1)))
+    mid = len(positions) // 2
+    w, v = positions[mid], velocities[mid]
+    spin = w[:, 0] * v[:, 1] - w[:, 1] * v[:, 0]
+    same_sense = bool(np.all(spin > 0) or np.all(spin < 0))
+    return {"symmetry_error": error, "same_turning_sense": same_sense,
+            "symmetric_rotating": bool(error < 0.05 and same_sense)}
+
+
+def run_plan(scenario: Any, method: str, cfg: TSympOCNetConfig, seed: int) -> Any:
+    start = time.perf_counter()
+    result = plan_scenario(scenario, method=method, config=cfg, seed=seed)
+    wall = time.perf_counter() - start
+    return result.plan, wall
+
+
+def metrics_row(plan: Any, wall: float) -> dict[str, Any]:
+    m = plan.meta["metrics"]
+    keys = ("cost", "cost_true", "cost_costate", "min_pair_clearance", "min_obstacle_clearance",
+            "min_wall_clearance", "terminal_error", "hamiltonian_residual", "runtime_s",
+            "iterations")
+    row = {k: m.get(k) for k in keys}
+    row["wall_s"] = wall
+    return row
+
+
+def part_single(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
+    cfg = circle_config("single_obstacle", args)
+    rows = []
+    for k in (0.0, 1.0, 2.0):
+        plan, wall = run_plan(make_scenario("single_obstacle", drag=k), "tsympocnet", cfg, 0)
+        row = {"drag": k, "seed": 0, **metrics_row(plan, wall), "shooting": shooting_check(plan)}
+        row["avoids_obstacle"] = bool(row["min_obstacle_clearance"] >= 0)
+        rows.append(row)
+        log(f"single k={k:g}: cost {row['cost']:.5f}  obstacle clearance "
+            f"{row['min_obstacle_clearance']:.4f}  shooting gap "
+            f"{row['shooting']['max_position_gap']:.2e} ({row['shooting']['segments']} seg, "
+            f"converged {row['shooting']['converged']})  {wall:.0f} s")
+    return rows
+
+
+def part_four(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
+    cfg = circle_config("four_agents", args)
+    scenario = make_scenario("four_agents")
+    rows = []
+    for seed in range(args.four_seeds):
+        plan, wall = run_plan(scenario, "tsympocnet", cfg, seed)
+        row = {"seed": seed, "warmup": cfg.warmup, **metrics_row(plan, wall),
+               **symmetry(plan.positions, plan.velocities)}
+        row["shooting"] = shooting_check(plan) if args.shoot_four else None
+        rows.append(row)
+        gap = "-" if row["shooting"] is None else f"{row['shooting']['max_position_gap']:.2e}"
+        log(f"four seed={seed}: cost {row['cost']:.5f}  symmetry error "
+            f"{row['symmetry_error']:.4f}  symmetric rotating {row['symmetric_rotating']}  "
+            f"D {row['min_pair_clearance']:.4f}  shooting gap {gap}  {wall:.0f} s")
+    return rows
+
+
+def part_room(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
+    rows = []
+    for m in args.agents:
+        scenario = make_scenario("room_swap", n_agents=m)
+        for method in ("tsympocnet", "pinn"):
+            cfg = room_config(method, args)
+            for seed in range(args.seeds):
+                plan, wall = run_plan(scenario, method, cfg, seed)
+                row = {"n_agents": m, "method": method, "seed": seed, **metrics_row(plan, wall)}
+                rows.append(row)
+                log(f"room M={m} {method} seed={seed}: cost {row['cost']:.5f}  D "
+                    f"{row['min_pair_clearance']:.2e}  runtime {row['runtime_s']:.0f} s")
+    return rows
+
+
+def summarise_room(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    out = []
+    for (m, method) in sorted({(r["n_agents"], r["method"]) for r in rows}):
+        cell = [r for r in rows if (r["n_agents"], r["method"]) == (m, method)]
+
+        def stat(key: str, cell: list[dict[str, Any]] = cell) -> tuple[float, float]:
+            values = np.array([r[key] for r in cell], dtype=float)
+            return float(values.mean()), float(values.std())
+
+        cost, d, rt = stat("cost"), stat("min_pair_clearance"), stat("runtime_s")
+        out.append({"n_agents": m, "method": method, "runs": len(cell), "cost": cost,
+                    "D": d, "runtime_s": rt, "all_D_nonnegative":
+                    bool(all(r["min_pair_clearance"] >= 0 for r in cell)),
+                    "published": PUBLISHED.get((m, method)),
+                    "lower_bound": LOWER_BOUND.get(m)})
+    for s in out:
+        pub = PUBLISHED.get((s["n_agents"], "tsympocnet"))
+        if s["method"] == "tsympocnet" and pub:
+            s["within_2pct_of_published_or_lower"] = bool(s["cost"][0] <= 1.02 * pub[1][0])
+            pinn = [p for p in out if p["n_agents"] == s["n_agents"] and p["method"] == "pinn"]
+            if pinn:
+                s["ahead_of_pinn_on_cost"] = bool(s["cost"][0] < pinn[0]["cost"][0])
+    return out
+
+
+def format_table(summary: list[dict[str, Any]]) -> str:
+    def pm(v: tuple[float, float], fmt: str) -> str:
+        return f"{v[0]:{fmt}} +/- {v[1]:{fmt}}"
+
+    lines = ["| M | method | runs | runtime (s) here | L here | D here | published runtime | "
+             "published L | published D |", "|---|---|---|---|---|---|---|---|---|"]
+    for s in summary:
+        pub = s["published"]
+        pub_cols = (["-"] * 3 if pub is None else
+                    [pm(pub[0], ".0f"), pm(pub[1], ".4f"), pm(pub[2], ".1e")])
+        lines.append(f"| {s['n_agents']} | {s['method']} | {s['runs']} | "
+                     f"{pm(s['runtime_s'], '.0f')} | {pm(s['cost'], '.4f')} | "
+                     f"{pm(s['D'], '.1e')} | " + " | ".join(pub_cols) + " |")
+    return "\n".join(lines)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="2 seeds per cell")
+    parser.add_argument("--preset", choices=("fast", "published"), default="fast")
+    parser.add_argument("--scale", type=float, default=0.1,
+                        help="step scale of the circle presets with --preset fast")
+    parser.add_argument("--room-scale", type=float, default=1.0,
+                        help="step scale of the room-swap preset (smoke tests)")
+    parser.add_argument("--parts", default="single,four,room",
+                        help="comma-separated subset of single,four,room")
+    parser.add_argument("--seeds", type=int, default=None, help="room-swap seeds (10)")
+    parser.add_argument("--four-seeds", type=int, default=None, help="four-agent seeds (5)")
+    parser.add_argument("--agents", default="8,16", help="room-swap sizes")
+    parser.add_argument("--no-shoot-four", dest="shoot_four", action="store_false",
+                        help="skip the 32-dimensional shooting check of the four-agent runs")
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results",
+                                                      "reproduce_paper.json"))
+    args = parser.parse_args(argv)
+    parts = [p for p in args.parts.split(",") if p]
+    bad = sorted(set(parts) - {"single", "four", "room"})
+    if bad:
+        parser.error(f"--parts must be a subset of single,four,room, got {bad}")
+    args.parts = parts
+    args.agents = [int(m) for m in args.agents.split(",")]
+    if not (args.scale > 0 and args.room_scale > 0):
+        parser.error(f"--scale and --room-scale must be > 0, got {args.scale}, "
+                     f"{args.room_scale}")
+    args.seeds = args.seeds or (2 if args.quick else 10)
+    args.four_seeds = args.four_seeds or (2 if args.quick else 5)
+    return args
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    args = parse_args(argv)
+    start = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - start:6.0f} s] {msg}", flush=True)
+
+    # Parts run now replace those parts of an existing results file; the others stay.
+    results: dict[str, Any] = {}
+    if os.path.exists(args.out):
+        with open(args.out, encoding="utf-8") as f:
+            results = json.load(f)
+    command = " ".join(["benchmarks/reproduce_paper.py", *(sys.argv[1:] if argv is None else argv)])
+    results.setdefault("commands", {})
+    results.update(machine=f"{platform.machine()}, {os.cpu_count()} CPUs (shared)",
+                   gap_target=GAP_TARGET)
+    for part in args.parts:
+        results["commands"][part] = {"command": command, "preset": args.preset,
+                                     "scale": args.scale, "room_scale": args.room_scale}
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+
+    def save() -> None:
+        with open(args.out, "w", encoding="utf-8") as f:
+            json.dump(results, f, indent=1)
+
+    if "single" in args.parts:
+        results["single_obstacle"] = part_single(args, log)
+        save()
+    if "four" in args.parts:
+        rows = part_four(args, log)
+        results["four_agents"] = {"runs": rows, "symmetric_rotating": sum(
+            r["symmetric_rotating"] for r in rows), "of": len(rows)}
+        save()
+    if "room" in args.parts:
+        rows = part_room(args, log)
+        results["room_swap"] = {"runs": rows, "summary": summarise_room(rows)}
+        save()
+        print("\nRoom swap, this machine beside the published table (ORIGINAL_CODE.md s. 7):")
+        print(format_table(results["room_swap"]["summary"]))
+    save()
+    print(f"\nwrote {args.out} in {time.perf_counter() - start:.0f} s")
+    return results
+
+
+if __name__ == "__main__":
+    main()
