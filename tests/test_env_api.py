@@ -363,10 +363,18 @@ def test_wind_pushes_every_drone():
                                rtol=1e-5)
 
 
-def test_equal_configurations_share_compiled_steps():
-    a, b = DroneSwarmEnv("maze", max_steps=7), DroneSwarmEnv(make_scenario("maze"), max_steps=7)
+def test_envs_differing_in_numbers_share_one_compilation():
+    a = DroneSwarmEnv("maze", max_steps=7, neighbours=3)
+    b = DroneSwarmEnv(make_scenario("maze", drag=1.0), max_steps=9, neighbours=3,
+                      wind=[0.1, 0.0], collision_penalty=3.0, dt=0.1)
     assert a._step_fn is b._step_fn
-    assert DroneSwarmEnv("maze", max_steps=8)._step_fn is not a._step_fn
+    for env in (a, b, a):
+        env.reset(seed=0)
+        env.step(zeros(env))
+    assert a._step_fn._cache_size() == 1  # numbers are traced: no recompilation
+    assert DroneSwarmEnv("maze", neighbours=2)._step_fn is not a._step_fn
+    # ... and they still behave differently: b has drag, wind and a coarser step.
+    assert not np.array_equal(a.state(), b.state())
 
 
 def test_pickle_round_trip(env):

@@ -44,7 +44,7 @@ from tsymp_env.dynamics import rk4_step
 from tsymp_env.geometry import Geometry, nearest_obstacle, pair_clearance_matrix
 from tsymp_env.scenario import Box, Circle, Scenario
 
-__all__ = ["EnvState", "StepOutput", "SwarmCore"]
+__all__ = ["CoreParams", "EnvState", "StepOutput", "SwarmCore"]
 
 
 class EnvState(NamedTuple):
@@ -86,6 +86,34 @@ class StepOutput(NamedTuple):
     goal_distance: Any
     terminated: Any
     truncated: Any
+
+
+class CoreParams(NamedTuple):
+    """The numbers of a `SwarmCore` as a pytree, so one compiled step serves many settings.
+
+    Passing these as a traced argument (see :meth:`SwarmCore.step`) lets envs that differ
+    only in numbers (weights, ``max_steps``, wind, dt, goals, obstacle positions) share
+    one compilation; only shapes and the static settings (K, substeps, terminate) force
+    a new one.
+    """
+
+    geometry: Geometry
+    goals: Any
+    goal_velocities: Any
+    wind: Any
+    dt: Any
+    drag: Any
+    radius: Any
+    horizon: Any
+    velocity_cost: Any
+    max_acceleration: Any
+    max_steps: Any
+    control_weight: Any
+    collision_penalty: Any
+    terminal_position_weight: Any
+    terminal_velocity_weight: Any
+    obs_low: Any
+    obs_high: Any
 
 
 def _scene_extent(scenario: Scenario) -> float:
@@ -158,6 +186,28 @@ class SwarmCore:
     def geometry(self) -> Geometry:
         return self.scenario.geometry()
 
+    @property
+    def static_key(self) -> tuple:
+        """What a compiled step depends on besides array shapes and `params`."""
+        return (self.n_agents, self.dim, self.n_neighbours, self.n_substeps,
+                self.terminate_on_collision)
+
+    @property
+    def params(self) -> CoreParams:
+        """This core's numbers (numpy; constants unless passed as a traced argument)."""
+        s = self.scenario
+        low, high = self.observation_bounds()
+        f = np.float64
+        return CoreParams(
+            geometry=self.geometry, goals=s.goals, goal_velocities=s.goal_velocities,
+            wind=self.wind, dt=f(self.dt), drag=f(s.drag), radius=f(s.radius),
+            horizon=f(s.horizon), velocity_cost=f(s.velocity_cost),
+            max_acceleration=f(s.max_acceleration), max_steps=np.int32(self.max_steps),
+            control_weight=f(self.control_weight), collision_penalty=f(self.collision_penalty),
+            terminal_position_weight=f(self.terminal_position_weight),
+            terminal_velocity_weight=f(self.terminal_velocity_weight), obs_low=low,
+            obs_high=high)
+
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Finite (low, high) of one observation, float32 (obs_dim,).
 
@@ -182,28 +232,31 @@ class SwarmCore:
         return low.astype(np.float32), high.astype(np.float32)
 
     # ----------------------------------------------------------------- pure part
-    def reset(self, positions: jax.Array, velocities: jax.Array) -> tuple[EnvState, StepOutput]:
+    def reset(self, positions: jax.Array, velocities: jax.Array,
+              params: CoreParams | None = None) -> tuple[EnvState, StepOutput]:
         """The state at t = 0 and its observations (rewards zero).
 
         Args:
             positions: Start positions, shape (n_agents, dim).
             velocities: Start velocities, shape (n_agents, dim).
+            params: This core's `params` as a traced argument, or None for `self.params`.
         """
+        p = self.params if params is None else params
         m = self.n_agents
         positions = jnp.asarray(positions)
         velocities = jnp.asarray(velocities, dtype=positions.dtype)
         state = EnvState(positions=positions, velocities=velocities,
                          step=jnp.zeros((), jnp.int32), alive=jnp.ones(m, bool),
                          running_cost=jnp.zeros(m, positions.dtype))
-        obs, clearance, goal_distance = self._observe(positions, velocities, state.alive,
+        obs, clearance, goal_distance = self._observe(p, positions, velocities, state.alive,
                                                       state.step)
         false = jnp.zeros(m, bool)
         return state, StepOutput(obs=obs, reward=jnp.zeros(m, positions.dtype),
                                  clearance=clearance, collided=false,
                                  goal_distance=goal_distance, terminated=false, truncated=false)
 
-    def step(self, state: EnvState, controls: jax.Array,
-             noise: jax.Array | None = None) -> tuple[EnvState, StepOutput]:
+    def step(self, state: EnvState, controls: jax.Array, noise: jax.Array | None = None,
+             params: CoreParams | None = None) -> tuple[EnvState, StepOutput]:
         """Advances every live drone by `dt`.
 
         Args:
@@ -212,39 +265,43 @@ class SwarmCore:
                 [-max_acceleration, max_acceleration]; ignored for drones that left.
             noise: Acceleration noise added to the applied acceleration, shape
                 (n_agents, dim), or None for none.
+            params: This core's `params` as a traced argument, or None for `self.params`.
 
         Returns:
             (new state, step output).
         """
-        s = self.scenario
+        p = self.params if params is None else params
         dtype = state.positions.dtype
         alive = state.alive
         live = alive[:, None]
-        u = jnp.where(live, jnp.clip(jnp.asarray(controls, dtype), -s.max_acceleration,
-                                     s.max_acceleration), 0.0)
-        applied = u + jnp.asarray(self.wind, dtype)
+        a_max = jnp.asarray(p.max_acceleration, dtype)
+        u = jnp.where(live, jnp.clip(jnp.asarray(controls, dtype), -a_max, a_max), 0.0)
+        applied = u + jnp.asarray(p.wind, dtype)
         if noise is not None:
             applied = applied + jnp.asarray(noise, dtype)
-        w, v = rk4_step(state.positions, state.velocities, applied, self.dt, s.drag,
-                        self.n_substeps)
+        dt = jnp.asarray(p.dt, dtype)
+        w, v = rk4_step(state.positions, state.velocities, applied, dt,
+                        jnp.asarray(p.drag, dtype), self.n_substeps)
         w = jnp.where(live, w, state.positions)  # drones that left stay where they stopped
         v = jnp.where(live, v, 0.0)
         step = state.step + 1
-        obs, clearance, goal_distance = self._observe(w, v, alive, step)
+        obs, clearance, goal_distance = self._observe(p, w, v, alive, step)
 
         # Running cost: u is held over the step (exact); |v|^2 by the trapezoid rule.
-        rate = 0.5 * jnp.sum(u * u, -1) + 0.25 * s.velocity_cost * (
+        rate = 0.5 * jnp.sum(u * u, -1) + 0.25 * p.velocity_cost * (
             jnp.sum(state.velocities**2, -1) + jnp.sum(v * v, -1))
-        cost = jnp.where(alive, rate * self.dt, 0.0)
+        cost = jnp.where(alive, rate * dt, 0.0).astype(dtype)
         collided = alive & (clearance < 0)
         terminated = collided if self.terminate_on_collision else jnp.zeros_like(collided)
-        truncated = alive & (step >= self.max_steps)
+        truncated = alive & (step >= p.max_steps)
         last = terminated | truncated
-        terminal = (self.terminal_position_weight * jnp.sum((w - s.goals) ** 2, -1)
-                    + self.terminal_velocity_weight * jnp.sum((v - s.goal_velocities) ** 2, -1))
-        reward = (-self.control_weight * cost - self.collision_penalty * collided
+        goals = jnp.asarray(p.goals, dtype)
+        goal_velocities = jnp.asarray(p.goal_velocities, dtype)
+        terminal = (p.terminal_position_weight * jnp.sum((w - goals) ** 2, -1)
+                    + p.terminal_velocity_weight * jnp.sum((v - goal_velocities) ** 2, -1))
+        reward = (-p.control_weight * cost - p.collision_penalty * collided
                   - jnp.where(last, terminal, 0.0))
-        reward = jnp.where(alive, reward, 0.0)
+        reward = jnp.where(alive, reward, 0.0).astype(dtype)
         v = jnp.where(terminated[:, None], 0.0, v)  # a crashed drone stops where it is
         new_state = EnvState(positions=w, velocities=v, step=step, alive=alive & ~terminated,
                              running_cost=state.running_cost + cost)
@@ -252,18 +309,19 @@ class SwarmCore:
                                      collided=collided, goal_distance=goal_distance,
                                      terminated=terminated, truncated=truncated)
 
-    def _observe(self, w: jax.Array, v: jax.Array, alive: jax.Array,
+    def _observe(self, p: CoreParams, w: jax.Array, v: jax.Array, alive: jax.Array,
                  step: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
         """(observations float32 (M, obs_dim), clearances (M,), goal distances (M,))."""
-        s, m, d, K = self.scenario, self.n_agents, self.dim, self.n_neighbours
-        geometry = self.geometry
+        m, d, K = self.n_agents, self.dim, self.n_neighbours
+        radius = jnp.asarray(p.radius, w.dtype)
         others = alive[None, :] & ~jnp.eye(m, dtype=bool)  # (M, M): j is a live other drone
-        pairs = jnp.where(others, pair_clearance_matrix(w, s.radius), jnp.inf)
-        obstacle, direction = nearest_obstacle(w, geometry, s.radius)
+        pairs = jnp.where(others, pair_clearance_matrix(w, radius), jnp.inf)
+        obstacle, direction = nearest_obstacle(w, p.geometry, radius)
         clearance = jnp.minimum(jnp.min(pairs, axis=-1), obstacle) if m > 1 else obstacle
-        goal = jnp.asarray(s.goals, w.dtype)
-        t = step.astype(w.dtype) * self.dt
-        time_left = jnp.full((m, 1), (s.horizon - t) / s.horizon, w.dtype)
+        goal = jnp.asarray(p.goals, w.dtype)
+        t = step.astype(w.dtype) * jnp.asarray(p.dt, w.dtype)
+        horizon = jnp.asarray(p.horizon, w.dtype)
+        time_left = jnp.broadcast_to((horizon - t) / horizon, (m, 1))
         parts = [w, v, goal - w, time_left]
         k = min(K, m - 1)
         if k > 0:
@@ -277,8 +335,8 @@ class SwarmCore:
             parts.append(jnp.zeros((m, 2 * d * (K - k)), w.dtype))
         parts += [obstacle[:, None], direction]
         obs = jnp.concatenate(parts, axis=-1).astype(jnp.float32)
-        low, high = self.observation_bounds()
-        obs = jnp.clip(obs, low, high)
+        obs = jnp.clip(obs, jnp.asarray(p.obs_low, jnp.float32),
+                       jnp.asarray(p.obs_high, jnp.float32))
         return obs, clearance, jnp.sqrt(jnp.sum((w - goal) ** 2, -1))
 
     @classmethod

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Mapping
@@ -51,34 +50,29 @@ def _pack(state: EnvState, out: StepOutput) -> jax.Array:
     return jnp.concatenate([out.obs, extra], axis=-1)
 
 
-_COMPILED: dict[tuple, tuple[SwarmCore, Any, Any]] = {}
-_COMPILED_MAX = 32
+_COMPILED: dict[tuple, tuple[Any, Any]] = {}
 
 
-def _compiled_core(key: str, scenario: Scenario, **config: Any) -> tuple[SwarmCore, Any, Any]:
-    """The core and its jitted reset/step, shared by envs of equal configuration.
+def _compiled(core: SwarmCore) -> tuple[Any, Any]:
+    """Jitted reset/step taking the core's numbers as a traced argument.
 
-    `key` (the scenario's JSON) and `config` form the cache key, so a second env of the
-    same scenario and settings reuses the compiled functions instead of recompiling.
+    Keyed by the core's static settings only, so every env with the same K, substeps,
+    collision mode and array shapes reuses one compilation (jit caches per shape).
     """
-    cache_key = (key, *sorted(config.items()))
-    if cache_key in _COMPILED:
-        return _COMPILED[cache_key]
-    core = SwarmCore.from_scenario(scenario, **config)
+    key = core.static_key
+    if key not in _COMPILED:
+        def reset(params: Any, positions: jax.Array,
+                  velocities: jax.Array) -> tuple[EnvState, jax.Array]:
+            state, out = core.reset(positions, velocities, params)
+            return state, _pack(state, out)
 
-    def reset(positions: jax.Array, velocities: jax.Array) -> tuple[EnvState, jax.Array]:
-        state, out = core.reset(positions, velocities)
-        return state, _pack(state, out)
+        def step(params: Any, state: EnvState, controls: jax.Array,
+                 noise: jax.Array) -> tuple[EnvState, jax.Array]:
+            state, out = core.step(state, controls, noise, params)
+            return state, _pack(state, out)
 
-    def step(state: EnvState, controls: jax.Array,
-             noise: jax.Array) -> tuple[EnvState, jax.Array]:
-        state, out = core.step(state, controls, noise)
-        return state, _pack(state, out)
-
-    if len(_COMPILED) >= _COMPILED_MAX:
-        _COMPILED.pop(next(iter(_COMPILED)))
-    _COMPILED[cache_key] = core, jax.jit(reset), jax.jit(step)
-    return _COMPILED[cache_key]
+        _COMPILED[key] = jax.jit(reset), jax.jit(step)
+    return _COMPILED[key]
 
 
 class DroneSwarmEnv(ParallelEnv, EzPickle):
@@ -254,17 +248,18 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self.neighbours = _check_int(neighbours, "neighbours", 0)
         self.max_steps = self.n_steps if max_steps is None else _check_int(max_steps,
                                                                            "max_steps", 1)
-        self._core, self._reset_fn, self._step_fn = _compiled_core(
-            json.dumps(scenario.to_dict()), scenario, dt=self.dt, n_substeps=n_substeps,
-            max_steps=self.max_steps, n_neighbours=self.neighbours,
-            terminate_on_collision=on_collision == "terminate", wind=tuple(wind.tolist()),
-            action_noise=self.action_noise,
+        self._core = SwarmCore.from_scenario(
+            scenario, dt=self.dt, n_substeps=n_substeps, max_steps=self.max_steps,
+            n_neighbours=self.neighbours, terminate_on_collision=on_collision == "terminate",
+            wind=wind, action_noise=self.action_noise,
             control_weight=_check_number(control_weight, "control_weight"),
             collision_penalty=_check_number(collision_penalty, "collision_penalty"),
             terminal_position_weight=_check_number(terminal_position_weight,
                                                    "terminal_position_weight"),
             terminal_velocity_weight=_check_number(terminal_velocity_weight,
                                                    "terminal_velocity_weight"))
+        self._reset_fn, self._step_fn = _compiled(self._core)
+        self._params = jax.tree.map(jnp.asarray, self._core.params)  # on device once
         self.n_substeps = n_substeps
 
         m, d = scenario.n_agents, scenario.dim
@@ -351,7 +346,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             r = self.start_jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
             starts = starts + r * direction
         dtype = jnp.zeros(()).dtype  # float32, or float64 under jax x64
-        self._state, packed = self._reset_fn(jnp.asarray(starts, dtype),
+        self._state, packed = self._reset_fn(self._params, jnp.asarray(starts, dtype),
                                              jnp.asarray(s.start_velocities, dtype))
         self.agents = list(self.possible_agents)
         self._live = np.arange(s.n_agents)
@@ -389,7 +384,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         """One jitted step with validated controls float32 (M, dim); packed outputs."""
         noise = (self.np_random.normal(0.0, self.action_noise, controls.shape)
                  .astype(np.float32) if self.action_noise > 0 else self._zero_noise)
-        self._state, packed = self._step_fn(self._state, controls, noise)
+        self._state, packed = self._step_fn(self._params, self._state, controls, noise)
         packed = np.array(packed)
         self._after_physics()
         return packed
