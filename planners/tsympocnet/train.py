@@ -116,16 +116,18 @@ class Trainer:
     def _evaluate(self, params: Any, data: StageData) -> tuple[jax.Array, jax.Array]:
         return self._loss(params, data, self.eval_times)
 
-    def _adam_step(self, state: TrainState, data: StageData) -> tuple[TrainState, jax.Array]:
+    def _adam_step(self, state: TrainState, data: StageData,
+                   active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
         key, sub = jax.random.split(state.key)
         t = sample_times(sub, self.config.n_times, self.problem.horizon, self.dtype)
         (loss, h_min), grads = jax.value_and_grad(self._loss, has_aux=True)(state.params, data, t)
         updates, opt_state = self.adam.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
-        return _commit(state, ok, params, opt_state, key, loss, h_min), loss
+        return _commit(state, ok, active, params, opt_state, key, loss, h_min), loss
 
-    def _lbfgs_step(self, state: TrainState, data: StageData) -> tuple[TrainState, jax.Array]:
+    def _lbfgs_step(self, state: TrainState, data: StageData,
+                    active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
         def f(params: Any) -> jax.Array:
             return self._loss(params, data, self.eval_times)[0]
 
@@ -134,14 +136,14 @@ class Trainer:
                                                grad=grad, value_fn=f)
         params = optax.apply_updates(state.params, updates)
         ok = jnp.isfinite(value) & jnp.isfinite(optax.tree.norm(grad))
-        return _commit(state, ok, params, opt_state, state.key, value, state.h_min), value
+        return _commit(state, ok, active, params, opt_state, state.key, value,
+                       state.h_min), value
 
     def _chunk(self, step_fn: Callable, length: int, state: TrainState, data: StageData,
                n_active: jax.Array) -> TrainState:
         def body(st: TrainState, i: jax.Array) -> tuple[TrainState, jax.Array]:
-            new, loss = step_fn(st, data)
             active = i < n_active
-            st = jax.tree_util.tree_map(lambda a, b: jnp.where(active, a, b), new, st)
+            st, loss = step_fn(st, data, active)
             return st, jnp.where(active, loss, 0.0)
 
         state, losses = jax.lax.scan(body, state, jnp.arange(length))
@@ -177,14 +179,23 @@ class Trainer:
         return StageData(latent, jnp.asarray(eps, self.dtype), jnp.asarray(l, self.dtype))
 
 
-def _commit(state: TrainState, ok: jax.Array, params: Any, opt_state: Any, key: jax.Array,
-            loss: jax.Array, h_min: jax.Array) -> TrainState:
-    """The updated state where `ok` (finite), else the old one marked non-finite."""
-    ok = ok & state.finite
-    pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(ok, u, v), a, b)  # noqa: E731
+def _commit(state: TrainState, ok: jax.Array, active: jax.Array | bool, params: Any,
+            opt_state: Any, key: jax.Array, loss: jax.Array, h_min: jax.Array) -> TrainState:
+    """The updated state if the step is `active` and `ok` (finite); else the old state.
+
+    A non-finite active step keeps the last finite parameters and clears ``finite``
+    (the NaN guard); an inactive step (past the end of a task in the last chunk)
+    changes nothing. One select per leaf.
+    """
+    take = ok & state.finite & active
+    pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(take, u, v), a, b)  # noqa: E731
     return state._replace(params=pick(params, state.params),
-                          opt_state=pick(opt_state, state.opt_state), key=key,
-                          step=state.step + 1, loss=loss, h_min=h_min, finite=ok)
+                          opt_state=pick(opt_state, state.opt_state),
+                          key=jnp.where(active, key, state.key),
+                          step=state.step + jnp.asarray(active, jnp.int32),
+                          loss=jnp.where(active, loss, state.loss),
+                          h_min=jnp.where(active, h_min, state.h_min),
+                          finite=state.finite & (ok | ~jnp.asarray(active)))
 
 
 class _Task(NamedTuple):
