@@ -1,7 +1,8 @@
 """RL baselines (PPO, SAC; stable-baselines3) against the TSympOCNet planner, one evaluation.
 
 For each scenario (default: single_obstacle with drag k = 1, and four_agents) this
-plans with ``planners.solve.plan_scenario`` (TSympOCNet, optionally the PINN), trains
+plans with ``planners.solve.plan_scenario`` (TSympOCNet, optionally the PINN; without
+and with a 5 mm safety margin on the drone radius, scored against the true one), trains
 PPO and SAC with ``planners.sb3.train_rl`` for a wall-time budget each, and flies every
 method with the shared evaluation (``tsymp compare``'s ``compare_methods``): success
 rate, collisions, control cost, terminal error, compute to obtain the policy and time
@@ -32,18 +33,19 @@ from tsymp_env.builtins import make_scenario
 SCENARIOS = {"single_obstacle": {"drag": 1.0}, "four_agents": {}}
 
 
-def _plan(scenario, method: str, seed: int, out: str, reuse: bool) -> dict:
+def _plan(scenario, method: str, seed: int, margin: float, out: str, reuse: bool) -> dict:
     from planners.commands.plan import write_outputs
     from planners.solve import plan_scenario
 
     path = os.path.join(out, "plan.npz")
     if not (reuse and os.path.exists(path)):
         start = time.perf_counter()
-        result = plan_scenario(scenario, method=method, seed=seed, progress=False)
+        result = plan_scenario(scenario, method=method, seed=seed, margin=margin,
+                               progress=False)
         write_outputs(result, out, gif=False)
         print(f"  planned {scenario.name} with {method} in {time.perf_counter() - start:.0f} s",
               flush=True)
-    return {"method": method, "seed": seed, "dir": out}
+    return {"method": method, "seed": seed, "margin": margin, "dir": out}
 
 
 def _train(scenario, algo: str, seed: int, out: str, budget_s: float, timesteps: int,
@@ -69,6 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--algos", nargs="+", default=["ppo", "sac"], choices=["ppo", "sac"])
     parser.add_argument("--planners", nargs="*", default=["tsympocnet"],
                         choices=["tsympocnet", "pinn"], help="plan methods (default tsympocnet)")
+    parser.add_argument("--margins", type=float, nargs="+", default=[0.0, 0.005],
+                        help="safety margins of the plans (default 0 and 5 mm)")
     parser.add_argument("--budget-s", type=float, default=1800.0,
                         help="wall-time budget per RL training run (default 1800)")
     parser.add_argument("--timesteps", type=int, default=50_000_000,
@@ -89,8 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         scenario = make_scenario(name, **SCENARIOS[name])
         print(f"{name} (drag {scenario.drag}, {scenario.n_agents} drones)", flush=True)
         base = os.path.join(args.runs, name)
-        plans = [_plan(scenario, m, args.seed, os.path.join(base, m), args.reuse)
-                 for m in args.planners]
+        plans = [_plan(scenario, m, args.seed, r,
+                       os.path.join(base, m if r == 0 else f"{m}_margin{r:g}"), args.reuse)
+                 for m in args.planners for r in args.margins]
         models = [_train(scenario, a, args.seed, os.path.join(base, a), args.budget_s,
                          args.timesteps, args.reuse) for a in args.algos]
         for sigma in args.noise:

@@ -39,8 +39,11 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
     plan = load_plan(file)
     planner = plan.meta.get("planner", "tsympocnet")
     name = {"tsympocnet": "TSympOCNet", "pinn": "PINN"}.get(planner, planner)
+    if plan.margin > 0:
+        name += f" (margin {1e3 * plan.margin:g} mm)"
     compute = float(plan.meta.get("metrics", {}).get("runtime_s", float("nan")))
-    source = {"plan": os.path.abspath(file), "seed": plan.meta.get("seed")}
+    source = {"plan": os.path.abspath(file), "seed": plan.meta.get("seed"),
+              "margin": plan.margin}
     out = [] if planner == "pinn" else [(f"{name} replay", PlanReplayPolicy(plan), compute,
                                          source)]
     return [*out, (f"{name} tracking", PlanTrackingPolicy(plan), compute, source)]
