@@ -79,7 +79,8 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
     if kind == "track":
         return PlanTrackingPolicy(plan)
     planner, warm = make_replanner(args.replanner, plan, steps=args.replan_steps,
-                                   params=params)
+                                   params=params, n_intervals=args.replan_intervals,
+                                   time_limit=args.replan_time_limit)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every)
 
 
@@ -118,6 +119,10 @@ def main(argv: list[str] | None = None) -> int:
                              "per re-plan here; tsympocnet takes tens of seconds on 2 CPUs)")
     parser.add_argument("--replan-steps", type=int, default=300,
                         help="TSympOCNet Adam steps per re-plan")
+    parser.add_argument("--replan-intervals", type=int, default=50,
+                        help="IPOPT shooting intervals per re-plan")
+    parser.add_argument("--replan-time-limit", type=float, default=30.0,
+                        help="IPOPT seconds per re-plan")
     parser.add_argument("--every", type=int, default=20, help="steps between re-plans")
     parser.add_argument("--action-noise", type=float, default=0.02)
     parser.add_argument("--wind", type=float, nargs=2, default=[0.01, -0.005])
