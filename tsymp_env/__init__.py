@@ -9,18 +9,22 @@ scenario="maze")``) and its centralised view under the same id in Gymnasium's
 registry (``gymnasium.make("tsymp/DroneSwarm-v0", scenario="maze")``).
 """
 
+from tsymp_env.batch import BatchedDroneSwarm
 from tsymp_env.builtins import BUILTIN_SCENARIOS, make_scenario
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.geometry import Geometry
+from tsymp_env.gym_env import DroneSwarmGymEnv
 from tsymp_env.registration import ENV_ID, register_envs
 from tsymp_env.scenario import Box, Circle, Scenario, Segment, load_scenario, save_scenario
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "BatchedDroneSwarm",
     "ENV_ID",
     "Box",
     "Circle",
     "DroneSwarmEnv",
+    "DroneSwarmGymEnv",
     "Geometry",
     "Scenario",
     "Segment",
