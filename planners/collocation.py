@@ -60,6 +60,7 @@ __all__ = [
     "box_clearance",
     "circle_clearance",
     "circle_constraint",
+    "grid_path_guess",
     "pair_clearance",
     "pair_constraint",
     "roundabout_guess",
@@ -171,6 +172,8 @@ class CollocationConfig:
         time_limit: Wall-clock limit in seconds for all rounds together, or None.
         seed: 0 for the plain roundabout guess; > 0 randomises the bump sizes.
         roundabout: Bump amplitude, as a fraction of each drone's straight-line distance.
+        guess: "roundabout", "grid" (`grid_path_guess`) or "auto": the roundabout guess,
+            with the grid path for each drone whose roundabout path crosses an obstacle.
         activation: A pair gets constraints in an interval where it comes within
             `activation` x 2 C_d of contact.
         buffer: Constraints are h >= buffer (absorbs IPOPT's tolerance and float32 checks).
@@ -187,6 +190,7 @@ class CollocationConfig:
     time_limit: float | None = None
     seed: int = 0
     roundabout: float = 0.25
+    guess: str = "auto"
     activation: float = 1.5
     buffer: float = 1e-5
     max_rounds: int = 12
@@ -214,6 +218,8 @@ class CollocationConfig:
         for key in ("activation", "tol"):
             if not getattr(self, key) > 0:
                 raise ValueError(f"`{key}` must be > 0, got {getattr(self, key)!r}")
+        if self.guess not in ("auto", "roundabout", "grid"):
+            raise ValueError(f"`guess` must be 'auto', 'roundabout' or 'grid', got {self.guess!r}")
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(f"`time_limit` must be > 0 seconds or None, got {self.time_limit!r}")
 
@@ -304,6 +310,115 @@ def roundabout_guess(scenario: Scenario, n_intervals: int, amplitude: float = 0.
     vel = x[:, x.shape[1] // 2:]
     u = np.diff(vel, axis=0) / dt + k * vel[:-1] * np.abs(vel[:-1])
     return CollocationWarmStart(times=tau * T, states=x, controls=u)
+
+
+@jax.jit
+def _static_clearance_jit(points: jax.Array, geometry: Any, radius: float) -> jax.Array:
+    parts = [obstacle_clearances(points, geometry, radius),
+             wall_clearances(points, geometry.room, radius)]
+    parts = [p for p in parts if p.shape[1]]
+    if not parts:
+        return jnp.full(points.shape[0], jnp.inf)
+    return jnp.min(jnp.concatenate(parts, axis=1), axis=1)
+
+
+def _static_clearance(scenario: Scenario, points: np.ndarray, radius: float) -> np.ndarray:
+    """Least obstacle and wall clearance of each point (geometry functions), shape (P,).
+    Points are padded to a power of two so that few shapes are compiled."""
+    n = len(points)
+    size = 1 << max(8, (n - 1).bit_length())
+    padded = np.concatenate([points, np.repeat(points[:1], size - n, axis=0)])
+    return np.asarray(_static_clearance_jit(jnp.asarray(padded), scenario.geometry(),
+                                            radius))[:n]
+
+
+def grid_path_guess(scenario: Scenario, n_intervals: int, seed: int = 0,
+                    cells: int | None = None) -> CollocationWarmStart:
+    """A guess through cluttered space: per drone the shortest 8- (26-) connected path on a
+    grid of free cells (Dijkstra; edge lengths randomised by `seed` > 0 to pick other
+    corridors), shortcut where the straight segment stays free, flown along its arc length
+    with the rest-to-rest profile 3 tau^2 - 2 tau^3. Pairs are ignored (added lazily)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    d, N, T = scenario.dim, n_intervals, scenario.horizon
+    cells = cells or (90 if d == 2 else 28)
+    ends = np.concatenate([scenario.starts, scenario.goals])
+    if scenario.room is not None:
+        lo, hi = scenario.room[:, 0], scenario.room[:, 1]
+    else:
+        g = scenario.geometry()
+        corners = np.concatenate([ends, g.box_lows, g.box_highs, g.circle_centers])
+        lo, hi = corners.min(0) - 1.0, corners.max(0) + 1.0
+    axes = [np.linspace(lo[a], hi[a], cells) for a in range(d)]
+    spacing = float(max((hi - lo) / (cells - 1)))
+    shape = (cells,) * d
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, d)
+    radius = scenario.radius
+    free = _static_clearance(scenario, pts, radius) > 0.5 * spacing
+    index = np.arange(pts.shape[0]).reshape(shape)
+    rows, cols, lens = [], [], []
+    for off in np.ndindex(*(3,) * d):
+        off = np.array(off) - 1
+        if not off.any():
+            continue
+        src = index[tuple(slice(max(0, -o), cells - max(0, o)) for o in off)].ravel()
+        dst = index[tuple(slice(max(0, o), cells - max(0, -o)) for o in off)].ravel()
+        ok = free[src] & free[dst]
+        rows.append(src[ok]), cols.append(dst[ok])
+        lens.append(np.full(ok.sum(), spacing * np.linalg.norm(off)))
+    weight = np.concatenate(lens)
+    if seed:
+        weight = weight * np.random.default_rng(seed).uniform(1.0, 3.0, weight.shape)
+    graph = coo_matrix((weight, (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(len(pts),) * 2).tocsr()
+    free_idx = np.flatnonzero(free)
+
+    def nearest(p: np.ndarray) -> int:
+        return int(free_idx[np.argmin(np.sum((pts[free_idx] - p) ** 2, axis=1))])
+
+    starts = [nearest(p) for p in scenario.starts]
+    _, pred = dijkstra(graph, indices=starts, return_predecessors=True)
+    tau = np.linspace(0.0, 1.0, N + 1)
+    s_of_t = 3 * tau**2 - 2 * tau**3
+    w = np.empty((N + 1, scenario.n_agents, d))
+    for i in range(scenario.n_agents):
+        node, path = nearest(scenario.goals[i]), []
+        while node >= 0:
+            path.append(pts[node])
+            node = pred[i, node]
+        if len(path) == 1 and starts[i] != nearest(scenario.goals[i]):
+            raise ValueError(f"no free path on the grid for drone {i} of {scenario.name!r}; "
+                             f"try another `guess` or finer `cells`")
+        poly = np.array([scenario.starts[i], *path[::-1], scenario.goals[i]])
+        poly = _shortcut(scenario, poly, radius, spacing)
+        seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+        arc = np.concatenate([[0.0], np.cumsum(seg)])
+        target = s_of_t * arc[-1]
+        w[:, i] = np.stack([np.interp(target, arc, poly[:, a]) for a in range(d)], axis=1)
+    v = np.gradient(w, tau * T, axis=0)
+    v[[0, -1]] = scenario.start_velocities, scenario.goal_velocities
+    x = np.concatenate([w.reshape(N + 1, -1), v.reshape(N + 1, -1)], axis=1)
+    vel = x[:, x.shape[1] // 2:]
+    u = np.diff(vel, axis=0) / (T / N) + scenario.drag * vel[:-1] * np.abs(vel[:-1])
+    return CollocationWarmStart(times=tau * T, states=x, controls=u)
+
+
+def _shortcut(scenario: Scenario, poly: np.ndarray, radius: float, spacing: float
+              ) -> np.ndarray:
+    """Greedy shortcutting: from each kept vertex jump to the farthest visible one."""
+    out, i = [poly[0]], 0
+    while i < len(poly) - 1:
+        later = poly[i + 1:]
+        n = int(np.max(np.linalg.norm(later - poly[i], axis=1)) / (0.25 * spacing)) + 2
+        frac = np.linspace(0.0, 1.0, n)[None, :, None]
+        seg = poly[i][None, None] + frac * (later - poly[i])[:, None]  # (J, n, d)
+        clear = _static_clearance(scenario, seg.reshape(-1, seg.shape[-1]), radius)
+        visible = np.all(clear.reshape(len(later), n) > 0.25 * spacing, axis=1)
+        visible[0] = True  # the next grid vertex is always reachable
+        i = i + 1 + int(np.flatnonzero(visible)[-1])
+        out.append(poly[i])
+    return np.array(out)
 
 
 def _adapt_warm_start(warm: CollocationWarmStart | Plan, scenario: Scenario,
@@ -546,7 +661,7 @@ def _solve(scenario: Scenario, config: CollocationConfig,
         raise TypeError(f"`scenario` must be a Scenario, got {type(scenario).__name__}")
     started = time.perf_counter()
     N, T = config.n_intervals, scenario.horizon
-    guess = (roundabout_guess(scenario, N, config.roundabout, config.seed) if warm_start is None
+    guess = (_initial_guess(scenario, config) if warm_start is None
              else _adapt_warm_start(warm_start, scenario, N))
     tr = _Transcription(scenario, config)
     times = np.linspace(0.0, T, config.n_output)
@@ -586,6 +701,31 @@ def _solve(scenario: Scenario, config: CollocationConfig,
     plan.meta["rounds"] = rounds
     warm = CollocationWarmStart(times=np.linspace(0.0, T, N + 1), states=X, controls=U)
     return plan, warm
+
+
+def _initial_guess(scenario: Scenario, config: CollocationConfig) -> CollocationWarmStart:
+    N, m, d = config.n_intervals, scenario.n_agents, scenario.dim
+    guess = roundabout_guess(scenario, N, config.roundabout, config.seed)
+    if config.guess == "roundabout" or not scenario.obstacles:
+        return guess
+    if config.guess == "auto":
+        times = np.linspace(0.0, scenario.horizon, config.n_output)
+        pos = _resample(scenario, guess.states, guess.controls, times, 1)[:, : m * d]
+        g = scenario.geometry()
+        clear = np.asarray(jax.vmap(lambda w: obstacle_clearances(w, g, scenario.radius))(
+            jnp.asarray(pos.reshape(len(times), m, d))))
+        hit = np.flatnonzero(np.any(clear < 0, axis=(0, 2)))
+    else:
+        hit = np.arange(m)
+    if not hit.size:
+        return guess
+    grid = grid_path_guess(scenario, N, config.seed)
+    x, u = guess.states.copy(), guess.controls.copy()
+    for i in hit:
+        cols = np.r_[i * d:(i + 1) * d, m * d + i * d:m * d + (i + 1) * d]
+        x[:, cols] = grid.states[:, cols]
+        u[:, i * d:(i + 1) * d] = grid.controls[:, i * d:(i + 1) * d]
+    return guess._replace(states=x, controls=u)
 
 
 def _make_plan(scenario: Scenario, config: CollocationConfig, tr: _Transcription,

@@ -215,6 +215,22 @@ def test_roundabout_guess_goes_right_and_keeps_the_ends() -> None:
                                0.25 * np.linalg.norm(delta, axis=1))
 
 
+@pytest.mark.slow
+def test_grid_guess_threads_the_maze() -> None:
+    """The auto guess keeps the roundabout where it is free and routes the others on the
+    grid: every node of the guess is clear of every wall segment (drone radius included)."""
+    scenario = make_scenario("maze")
+    guess = C._initial_guess(scenario, C.CollocationConfig(n_intervals=50))
+    m, d = scenario.n_agents, scenario.dim
+    pos = guess.states[:, : m * d].reshape(51, m, d)
+    clear = np.asarray(jax.vmap(lambda w: G.obstacle_clearances(w, scenario.geometry(),
+                                                                scenario.radius))(
+        jnp.asarray(pos)))
+    assert clear.min() >= 0
+    np.testing.assert_allclose(pos[0], scenario.starts, atol=1e-12)
+    np.testing.assert_allclose(pos[-1], scenario.goals, atol=1e-12)
+
+
 @pytest.mark.parametrize(("key", "value", "match"), [
     ("n_intervals", 0, "`n_intervals` must be an int >= 1"),
     ("n_intervals", 2.5, "`n_intervals` must be an int >= 1"),
@@ -223,6 +239,7 @@ def test_roundabout_guess_goes_right_and_keeps_the_ends() -> None:
     ("margin", -0.1, "`margin` must be >= 0"),
     ("activation", 0.0, "`activation` must be > 0"),
     ("time_limit", 0.0, "`time_limit` must be > 0 seconds or None"),
+    ("guess", "straight", "`guess` must be 'auto', 'roundabout' or 'grid'"),
 ])
 def test_bad_config_raises(key: str, value, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -254,3 +271,33 @@ def test_missing_casadi_names_the_extra(monkeypatch) -> None:
     monkeypatch.setitem(sys.modules, "casadi", None)
     with pytest.raises(ImportError, match="`ipopt` extra"):
         C.solve_collocation(make_scenario("single_obstacle"))
+
+
+def _scale_module():
+    import importlib.util
+    import pathlib
+
+    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "scale.py"
+    spec = importlib.util.spec_from_file_location("scale_benchmark", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_scale_benchmark_bounds_match_the_published_ones() -> None:
+    scale = _scale_module()
+    bounds = [scale.straight_line_bound(scale.make(f"room_swap_{m}")) for m in (8, 16, 32, 64)]
+    np.testing.assert_allclose(bounds, [0.072, 0.132, 0.1997, 0.4267], atol=1e-4)
+    assert scale.straight_line_bound(scale.make("swarm3d")) == pytest.approx(31.56, abs=0.01)
+
+
+@pytest.mark.slow
+def test_scale_benchmark_quick_run(tmp_path) -> None:
+    """`benchmarks/scale.py` end to end on room_swap_8 (IPOPT, in a subprocess)."""
+    scale = _scale_module()
+    out = tmp_path / "scale.json"
+    assert scale.main(["--quick", "--out", str(out)]) == 0
+    rows = scale._load(str(out))
+    assert len(rows) == 1 and rows[0]["status"] == "Solve_Succeeded"
+    assert rows[0]["cost_true"] == pytest.approx(0.0735, abs=5e-4)
+    assert "| room_swap_8 | ipopt | 0 |" in scale.format_table(rows)

@@ -1,0 +1,213 @@
+"""Scale benchmark of issue 4: TSympOCNet, PINN and the IPOPT baseline on the room swap
+(M = 8 ... 128), the maze and the 3-D swarm.
+
+Every run is scored by `tsymp_env.metrics.trajectory_metrics` (``cost`` as the published
+table computed it, ``cost_true`` the accurate integral, clearances on the plan's K = 1001
+grid) and runs in its own subprocess under a wall-clock limit, so a run that hangs or runs
+out of time is reported as such. Results are merged into the JSON file (keyed by method,
+scenario and seed), so the columns can be filled by separate invocations.
+
+Usage:
+    python benchmarks/scale.py --quick
+    python benchmarks/scale.py --methods ipopt --scenarios room_swap_8,room_swap_16,maze
+    python benchmarks/scale.py --methods tsympocnet,pinn --scenarios room_swap_8 --seeds 0,1,2
+    python benchmarks/scale.py --table            # print the stored table only
+
+Columns: cost (published-style), cost_true, ratio = cost_true / straight-line bound
+(sum over drones of 6|w_T - w_0|^2 / T^3, a true integral: 0.072, 0.132, 0.1997, 0.4267
+for M = 8 ... 64), D (least pair clearance), least obstacle and wall clearance, runtime,
+steps (IPOPT iterations or training steps) and status.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
+SCENARIOS = ("room_swap_8", "room_swap_16", "room_swap_32", "room_swap_64", "room_swap_128",
+             "maze", "swarm3d")
+METHODS = ("ipopt", "tsympocnet", "pinn")
+# Targets of issue 4 (published-style cost L, runtime in s on this machine).
+TARGETS = {"room_swap_8": (0.072, 120), "room_swap_16": (0.145, 150),
+           "room_swap_32": (0.25, 300), "room_swap_64": (0.95, 600), "maze": (0.104, None)}
+
+
+def make(name: str) -> Any:
+    """A benchmark scenario by name (``room_swap_<M>``, ``maze``, ``swarm3d``, ...)."""
+    from tsymp_env.builtins import make_scenario
+
+    if name.startswith("room_swap_"):
+        return make_scenario("room_swap", n_agents=int(name.removeprefix("room_swap_")))
+    return make_scenario(name)
+
+
+def straight_line_bound(scenario: Any) -> float:
+    """sum_i 6|w_T - w_0|^2 / T^3: the rest-to-rest cubic cost with collisions ignored."""
+    d2 = np.sum((scenario.goals - scenario.starts) ** 2)
+    return float(6.0 * d2 / scenario.horizon**3)
+
+
+def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
+            preset: str | None) -> dict[str, Any]:
+    """Runs one plan in this process and returns its row (called in the subprocess)."""
+    scenario = make(scenario_name)
+    started = time.perf_counter()
+    if method == "ipopt":
+        from planners.collocation import solve_collocation
+
+        plan = solve_collocation(scenario, seed=seed, time_limit=time_limit)
+    else:
+        from planners.solve import plan_scenario
+
+        plan = plan_scenario(scenario, method=method, preset=preset, seed=seed).plan
+    wall = time.perf_counter() - started
+    m = plan.meta["metrics"]
+    return {"method": method, "scenario": scenario_name, "seed": seed, "preset": preset,
+            "n_agents": scenario.n_agents, "cost": m["cost"], "cost_true": m["cost_true"],
+            "bound": straight_line_bound(scenario),
+            "min_pair_clearance": m.get("min_pair_clearance"),
+            "min_obstacle_clearance": m.get("min_obstacle_clearance"),
+            "min_wall_clearance": m.get("min_wall_clearance"),
+            "runtime_s": float(m.get("runtime_s", wall)), "wall_s": wall,
+            "steps": m.get("iterations", m.get("steps")),
+            "status": str(m.get("status", "done")), "converged": m.get("converged")}
+
+
+def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,
+                 preset: str | None, slack: float) -> dict[str, Any]:
+    """`run_one` in a subprocess, killed after `time_limit` + `slack` seconds."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "row.json")
+        cmd = [sys.executable, os.path.abspath(__file__), "--_worker", out, method,
+               scenario_name, str(seed), str(time_limit), preset or ""]
+        env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+        started = time.perf_counter()
+        try:
+            proc = subprocess.run(cmd, env=env, timeout=time_limit + slack, cwd=ROOT,
+                                  capture_output=True, text=True)
+        except subprocess.TimeoutExpired:
+            return {"method": method, "scenario": scenario_name, "seed": seed,
+                    "preset": preset, "runtime_s": time.perf_counter() - started,
+                    "status": f"killed after {time_limit + slack:.0f} s (time limit)"}
+        if proc.returncode != 0 or not os.path.exists(out):
+            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            return {"method": method, "scenario": scenario_name, "seed": seed,
+                    "preset": preset, "runtime_s": time.perf_counter() - started,
+                    "status": "error: " + " | ".join(tail)}
+        with open(out, encoding="utf-8") as f:
+            return json.load(f)
+
+
+def _fmt(value: Any, spec: str) -> str:
+    return "-" if value is None else format(value, spec)
+
+
+def format_table(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of `rows`."""
+    head = ("| scenario | method | seed | cost | cost_true | cost_true / bound | D | "
+            "min obstacle / wall | runtime (s) | steps | status |")
+    lines = [head, "|" + "---|" * 11]
+    order = {name: i for i, name in enumerate(SCENARIOS)}
+    for r in sorted(rows, key=lambda r: (order.get(r["scenario"], 99), r["scenario"],
+                                         METHODS.index(r["method"]) if r["method"] in METHODS
+                                         else 9, r["seed"])):
+        ratio = (r["cost_true"] / r["bound"]) if r.get("cost_true") is not None \
+            and r.get("bound") else None
+        obst = r.get("min_obstacle_clearance")
+        wall = r.get("min_wall_clearance")
+        lines.append(
+            f"| {r['scenario']} | {r['method']} | {r['seed']} | {_fmt(r.get('cost'), '.4f')} | "
+            f"{_fmt(r.get('cost_true'), '.4f')} | {_fmt(ratio, '.3f')} | "
+            f"{_fmt(r.get('min_pair_clearance'), '.2e')} | {_fmt(obst, '.2e')} / "
+            f"{_fmt(wall, '.2e')} | {_fmt(r.get('runtime_s'), '.1f')} | "
+            f"{_fmt(r.get('steps'), 'd')} | {r.get('status', '-')} |")
+    return "\n".join(lines)
+
+
+def _load(path: str) -> list[dict[str, Any]]:
+    if not os.path.exists(path):
+        return []
+    with open(path, encoding="utf-8") as f:
+        return json.load(f)["runs"]
+
+
+def _save(path: str, rows: list[dict[str, Any]]) -> None:
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump({"benchmark": "scale", "machine": f"{os.cpu_count()} CPU cores",
+                   "runs": rows}, f, indent=1)
+    os.replace(tmp, path)
+
+
+def _csv(text: str, allowed: tuple[str, ...] | None, key: str) -> list[str]:
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if allowed is not None:
+        bad = [s for s in items if s not in allowed and not s.startswith("room_swap_")]
+        if bad:
+            raise SystemExit(f"--{key}: unknown {bad}; allowed are {list(allowed)}")
+    return items
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--_worker":
+        out, method, scenario, seed, limit, preset = argv[1:7]
+        row = run_one(method, scenario, int(seed), float(limit), preset or None)
+        with open(out, "w", encoding="utf-8") as f:
+            json.dump(row, f)
+        return 0
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="room_swap_8 with IPOPT only, 60 s limit (a smoke run)")
+    parser.add_argument("--methods", default="ipopt,tsympocnet,pinn")
+    parser.add_argument("--scenarios", default=",".join(SCENARIOS[:4]) + ",maze")
+    parser.add_argument("--seeds", default="0")
+    parser.add_argument("--preset", default=None, help="preset of tsympocnet/pinn")
+    parser.add_argument("--time-limit", type=float, default=600.0,
+                        help="seconds per run (IPOPT's own limit; others are killed)")
+    parser.add_argument("--slack", type=float, default=120.0,
+                        help="extra seconds before a run is killed (set-up, scoring)")
+    parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument("--table", action="store_true", help="print the stored table only")
+    args = parser.parse_args(argv)
+    if args.table:
+        print(format_table(_load(args.out)))
+        return 0
+    if args.quick:
+        methods, scenarios, seeds, limit = ["ipopt"], ["room_swap_8"], [0], 60.0
+    else:
+        methods = _csv(args.methods, METHODS, "methods")
+        scenarios = _csv(args.scenarios, SCENARIOS, "scenarios")
+        seeds = [int(s) for s in _csv(args.seeds, None, "seeds")]
+        limit = args.time_limit
+    rows = _load(args.out)
+    for scenario in scenarios:
+        for method in methods:
+            for seed in seeds:
+                load = os.getloadavg()[0]
+                print(f"running {method} on {scenario} (seed {seed}, limit {limit:.0f} s, "
+                      f"load {load:.1f}) ...", flush=True)
+                row = run_isolated(method, scenario, seed, limit, args.preset, args.slack)
+                row["load_before"], row["load_after"] = load, os.getloadavg()[0]
+                rows = [r for r in _load(args.out) if (r["method"], r["scenario"], r["seed"])
+                        != (method, scenario, seed)] + [row]
+                _save(args.out, rows)
+                print(format_table([row]).splitlines()[-1], flush=True)
+    print(format_table([r for r in rows if r["scenario"] in scenarios
+                        and r["method"] in methods]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
