@@ -80,8 +80,8 @@ def room_config(method: str, args: argparse.Namespace) -> TSympOCNetConfig:
 def shooting_check(plan: Any) -> dict[str, Any]:
     """Single shooting from the plan's p(0); multiple shooting from its (x, p) if that fails."""
     out: dict[str, Any] = {}
-    for segments in (1, 10, 20):
-        rep = validate_by_shooting(plan, segments=segments, max_iterations=40)
+    for segments in (1, 10):
+        rep = validate_by_shooting(plan, segments=segments, max_iterations=30)
         out = {"segments": segments, "converged": rep.converged,
                "residual_norm": rep.residual_norm,
                "initial_residual_norm": rep.initial_residual_norm,
@@ -180,8 +180,11 @@ def summarise_room(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             return float(values.mean()), float(values.std())
 
         cost, d, rt = stat("cost"), stat("min_pair_clearance"), stat("runtime_s")
+        # A plan that stops short of its goals can cost less than the lower bound: show it.
+        reach = max(float(r.get("terminal_error") or 0.0) for r in cell)
         out.append({"n_agents": m, "method": method, "runs": len(cell), "cost": cost,
-                    "D": d, "runtime_s": rt, "all_D_nonnegative":
+                    "D": d, "runtime_s": rt, "max_terminal_error": reach,
+                    "all_D_nonnegative":
                     bool(all(r["min_pair_clearance"] >= 0 for r in cell)),
                     "published": PUBLISHED.get((m, method)),
                     "lower_bound": LOWER_BOUND.get(m)})
@@ -199,15 +202,17 @@ def format_table(summary: list[dict[str, Any]]) -> str:
     def pm(v: tuple[float, float], fmt: str) -> str:
         return f"{v[0]:{fmt}} +/- {v[1]:{fmt}}"
 
-    lines = ["| M | method | runs | runtime (s) here | L here | D here | published runtime | "
-             "published L | published D |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| M | method | runs | runtime (s) here | L here | D here | max terminal error here "
+             "| published runtime | published L | published D |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
         pub = s["published"]
         pub_cols = (["-"] * 3 if pub is None else
                     [pm(pub[0], ".0f"), pm(pub[1], ".4f"), pm(pub[2], ".1e")])
         lines.append(f"| {s['n_agents']} | {s['method']} | {s['runs']} | "
                      f"{pm(s['runtime_s'], '.0f')} | {pm(s['cost'], '.4f')} | "
-                     f"{pm(s['D'], '.1e')} | " + " | ".join(pub_cols) + " |")
+                     f"{pm(s['D'], '.1e')} | {s['max_terminal_error']:.1e} | "
+                     + " | ".join(pub_cols) + " |")
     return "\n".join(lines)
 
 

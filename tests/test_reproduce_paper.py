@@ -47,14 +47,15 @@ def test_one_pair_waiting_is_not_symmetric() -> None:
 
 def test_summary_statistics_and_targets() -> None:
     rows = [{"n_agents": 8, "method": "tsympocnet", "cost": c, "min_pair_clearance": d,
-             "runtime_s": 10.0} for c, d in ((0.072, 0.01), (0.074, 0.0))]
+             "runtime_s": 10.0, "terminal_error": 0.0} for c, d in ((0.072, 0.01), (0.074, 0.0))]
     rows += [{"n_agents": 8, "method": "pinn", "cost": 0.09, "min_pair_clearance": -1e-3,
-              "runtime_s": 5.0}]
+              "runtime_s": 5.0, "terminal_error": 0.3}]
     summary = {s["method"]: s for s in rp.summarise_room(rows)}
     ts = summary["tsympocnet"]
     assert ts["runs"] == 2 and ts["cost"] == pytest.approx((0.073, 0.001))
     assert ts["all_D_nonnegative"] and not summary["pinn"]["all_D_nonnegative"]
     assert ts["within_2pct_of_published_or_lower"] and ts["ahead_of_pinn_on_cost"]
+    assert summary["pinn"]["max_terminal_error"] == 0.3
     table = rp.format_table(rp.summarise_room(rows))
     assert "| 8 | tsympocnet | 2 |" in table and "0.0720 +/- 0.0003" in table
 
