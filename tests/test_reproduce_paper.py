@@ -56,6 +56,7 @@ def test_summary_statistics_and_targets() -> None:
     assert ts["all_D_nonnegative"] and not summary["pinn"]["all_D_nonnegative"]
     assert ts["within_2pct_of_published_or_lower"] and ts["ahead_of_pinn_on_cost"]
     assert summary["pinn"]["max_terminal_error"] == 0.3
+    assert ts["runs_below_lower_bound"] == 0
     table = rp.format_table(rp.summarise_room(rows))
     assert "| 8 | tsympocnet | 2 |" in table and "0.0720 +/- 0.0003" in table
 
