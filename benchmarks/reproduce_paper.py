@@ -126,7 +126,7 @@ def metrics_row(plan: Any, wall: float) -> dict[str, Any]:
 def part_single(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
     cfg = circle_config("single_obstacle", args)
     rows = []
-    for k in (0.0, 1.0, 2.0):
+    for k in args.drags:
         plan, wall = run_plan(make_scenario("single_obstacle", drag=k), "tsympocnet", cfg, 0)
         row = {"drag": k, "seed": 0, **metrics_row(plan, wall), "shooting": shooting_check(plan)}
         row["avoids_obstacle"] = bool(row["min_obstacle_clearance"] >= 0)
@@ -233,6 +233,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seeds", type=int, default=None, help="room-swap seeds (10)")
     parser.add_argument("--four-seeds", type=int, default=None, help="four-agent seeds (5)")
     parser.add_argument("--agents", default="8,16", help="room-swap sizes")
+    parser.add_argument("--drags", default="0,1,2", help="drag values of the single-agent runs")
     parser.add_argument("--no-shoot-four", dest="shoot_four", action="store_false",
                         help="skip the 32-dimensional shooting check of the four-agent runs")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results",
@@ -244,6 +245,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--parts must be a subset of single,four,room, got {bad}")
     args.parts = parts
     args.agents = [int(m) for m in args.agents.split(",")]
+    args.drags = [float(k) for k in args.drags.split(",")]
     if not (args.scale > 0 and args.room_scale > 0):
         parser.error(f"--scale and --room-scale must be > 0, got {args.scale}, "
                      f"{args.room_scale}")
