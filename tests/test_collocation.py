@@ -26,7 +26,7 @@ def _evaluate(expr_of_w, points: np.ndarray) -> np.ndarray:
     w = casadi.SX.sym("w", points.shape[1])
     expr = expr_of_w(w)
     f = casadi.Function("f", [w], [casadi.vertcat(*expr) if isinstance(expr, list) else expr])
-    return np.array([np.asarray(f(p)).ravel() for p in points])
+    return np.asarray(f.map(len(points))(points.T)).T
 
 
 def _inverse_smooth(g: np.ndarray, big: float) -> np.ndarray:
