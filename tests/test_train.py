@@ -129,3 +129,26 @@ def test_warmup_runs_and_seeds_boundary_velocities():
     assert np.all(v0 * direction > 0) and np.all(vT * direction > 0)
     # the last stage is the true problem: zero end velocities
     np.testing.assert_allclose(np.asarray(result.data.latent.x0)[8:], 0.0)
+
+
+@pytest.mark.slow  # compiles the L-BFGS program
+def test_resume_inside_lbfgs_polish_equals_uninterrupted(tmp_path):
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    cfg = TINY.replace(stages=1, adam_steps=20, lbfgs_steps=20)
+    full = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1))
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(entry):
+        if entry["kind"] == "lbfgs" and entry["step"] == 10:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
+              checkpoint_dir=str(tmp_path), callback=interrupt)
+    resumed = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
+                    checkpoint_dir=str(tmp_path), resume=True)
+    for a, b in zip(jax.tree_util.tree_leaves(full.params),
+                    jax.tree_util.tree_leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
