@@ -274,6 +274,7 @@ def evaluate_policy(policy: Any, scenario: Scenario, config: EvaluationConfig, *
             if gif is not None and i == 0:
                 from tsymp_env.render import save_trajectory_gif
 
+                os.makedirs(os.path.dirname(os.path.abspath(gif)), exist_ok=True)
                 save_trajectory_gif(scenario, flown.times, flown.positions, gif)
     finally:
         env.close()

@@ -160,13 +160,13 @@ def test_cli_evaluate_writes_evaluation_json_and_a_gif(plan_dir, tmp_path, capsy
     out = tmp_path / "eval"
     rc = main(["evaluate", "--plan", str(plan_dir), "--policy", "track", "--episodes", "2",
                "--action-noise", "0.02", "--wind", "0.01,-0.005", "--start-jitter", "0.005",
-               "--seed", "3", "--out", str(out), "--gif", str(tmp_path / "run.gif")])
+               "--seed", "3", "--out", str(out), "--gif", str(out / "run.gif")])
     assert rc == 0
     report = json.loads((out / "evaluation.json").read_text())
     assert report["policy"] == "track" and len(report["episodes"]) == 2
     assert report["config"]["wind"] == [0.01, -0.005] and report["episodes"][0]["seed"] == 3
     assert report["aggregate"]["success_rate"] == 1.0
-    assert os.path.getsize(tmp_path / "run.gif") > 0
+    assert os.path.getsize(out / "run.gif") > 0  # its folder is created
     assert "success rate" in capsys.readouterr().out
 
 
