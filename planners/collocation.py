@@ -512,6 +512,7 @@ class _Transcription:
         self.fixed = ca.vertcat(*fixed) if fixed else ca.SX(0, 1)
         self.lazy: dict[tuple, Any] = {}
         self.quarters = (0.25, 0.5, 0.75)
+        self._build_s = 0.0
 
     def sample_points(self) -> list[tuple[int, float]]:
         """Interior nodes (k, 0) for k >= 1 and midpoints (k, 0.5)."""
@@ -562,8 +563,9 @@ class _Transcription:
         return (np.concatenate([lx.ravel(order="F"), lu.ravel(order="F")]),
                 np.concatenate([ux.ravel(order="F"), -lu.ravel(order="F")]))
 
-    def solve(self, z0: np.ndarray, lam_g0: np.ndarray | None, time_limit: float | None,
+    def solve(self, z0: np.ndarray, lam_g0: np.ndarray | None, deadline: float | None,
               mu_init: float | None = None) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+        """One IPOPT solve; `deadline` is a `time.perf_counter()` value or None."""
         ca, cfg = self.ca, self.config
         lazy = ca.vertcat(*self.lazy.values()) if self.lazy else ca.SX(0, 1)
         g = ca.vertcat(self.init, self.cont, self.fixed, lazy)
@@ -578,8 +580,6 @@ class _Transcription:
                 "ipopt.sb": "yes"}
         if mu_init is not None:
             opts["ipopt.mu_init"] = mu_init
-        if time_limit is not None:
-            opts["ipopt.max_wall_time"] = max(float(time_limit), 1.0)
         if lam_g0 is not None and not cfg.warm_start_duals:
             lam_g0 = None
             opts["ipopt.mu_init"] = 1e-4
@@ -587,7 +587,12 @@ class _Transcription:
             opts.update({"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                          "ipopt.warm_start_bound_push": 1e-6,
                          "ipopt.warm_start_mult_bound_push": 1e-6})
+        if deadline is not None:  # leave time for building the solver (as long as last time)
+            left = deadline - time.perf_counter() - self._build_s
+            opts["ipopt.max_wall_time"] = max(left, 1e-3)
+        started = time.perf_counter()
         solver = ca.nlpsol("collocation", "ipopt", {"x": z, "f": self.cost, "g": g}, opts)
+        self._build_s = time.perf_counter() - started
         lbx, ubx = self.bounds()
         args = {"x0": np.clip(z0, lbx, ubx), "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
         if lam_g0 is not None:
@@ -681,7 +686,8 @@ def _solve(scenario: Scenario, config: CollocationConfig,
             break
         # A warm start is close to a solution: a small barrier parameter keeps it there.
         mu = 1e-4 if warm_start is not None and lam is None else None
-        z, lam, stats = tr.solve(z, lam, remaining, mu)
+        deadline = None if remaining is None else time.perf_counter() + remaining
+        z, lam, stats = tr.solve(z, lam, deadline, mu)
         X, U = tr.split(z)
         status, success = str(stats["return_status"]), bool(stats["success"])
         iterations += int(stats["iter_count"])
