@@ -23,7 +23,8 @@ def _tiny_config(tmp_path, suffix=".json"):
     return path
 
 
-def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys):
+def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("TSYMP_JAX_CACHE", "0")  # keep the test process's JAX config untouched
     out = tmp_path / "run"
     code = main(["plan", "--scenario", "room_swap", "--agents", "4", "--config",
                  str(_tiny_config(tmp_path, ".toml")), "--out", str(out), "--no-progress",
@@ -38,7 +39,8 @@ def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys):
     assert "min_pair_clearance" in capsys.readouterr().out
 
 
-def test_tsymp_plan_errors(tmp_path, capsys):
+def test_tsymp_plan_errors(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("TSYMP_JAX_CACHE", "0")
     assert main(["plan", "--scenario", "nowhere", "--out", str(tmp_path)]) == 2
     assert "scenario must be a built-in name" in capsys.readouterr().err
     bad = tmp_path / "bad.json"
