@@ -5,9 +5,12 @@ import json
 import pathlib
 
 import pytest
+from _planner_cache import jax_compile_cache  # noqa: F401  (fixture)
 
 from planners.cli import main
 from planners.plan import load_plan
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 

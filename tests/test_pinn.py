@@ -3,6 +3,8 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
+from _planner_cache import jax_compile_cache  # noqa: F401  (fixture)
 
 from planners.pinn import pinn_model
 from planners.problem import ControlProblem
@@ -10,6 +12,8 @@ from planners.solve import plan_scenario
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.train import Trainer, train
 from tsymp_env.builtins import make_scenario
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
 CFG = TSympOCNetConfig(pinn_width=16, pinn_depth=2, stages=1, adam_steps=300, lbfgs_steps=0,
                        n_times=32, latent_grid=101, chunk=100, learning_rate=1e-2,

@@ -4,10 +4,13 @@ import json
 
 import numpy as np
 import pytest
+from _planner_cache import jax_compile_cache  # noqa: F401  (fixture)
 
 from planners.plan import load_plan, save_plan
 from planners.solve import TSympOCNetPlanner, plan_scenario
 from planners.tsympocnet.config import TSympOCNetConfig
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
 TINY = TSympOCNetConfig(hidden=8, stages=2, adam_steps=20, lbfgs_steps=0, n_times=16,
                         latent_grid=101, chunk=10, eps0=1e-5, n1=0.5, n2=0.5)

@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _planner_cache import jax_compile_cache  # noqa: F401  (fixture)
 
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
@@ -11,6 +12,8 @@ from planners.tsympocnet.loss import tsympocnet_model
 from planners.tsympocnet.train import Trainer, TrainingDivergedError, train
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
 TINY = TSympOCNetConfig(hidden=8, stages=2, adam_steps=40, lbfgs_steps=0, n_times=16,
                         latent_grid=101, chunk=10, checkpoint_every=10, learning_rate=1e-3)
