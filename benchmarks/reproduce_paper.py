@@ -142,7 +142,7 @@ def part_four(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
     cfg = circle_config("four_agents", args)
     scenario = make_scenario("four_agents")
     rows = []
-    for seed in range(args.four_seeds):
+    for seed in range(args.seed_start, args.seed_start + args.four_seeds):
         plan, wall = run_plan(scenario, "tsympocnet", cfg, seed)
         row = {"seed": seed, "warmup": cfg.warmup, **metrics_row(plan, wall),
                **symmetry(plan.positions, plan.velocities)}
@@ -161,7 +161,7 @@ def part_room(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
         scenario = make_scenario("room_swap", n_agents=m)
         for method in ("tsympocnet", "pinn"):
             cfg = room_config(method, args)
-            for seed in range(args.seeds):
+            for seed in range(args.seed_start, args.seed_start + args.seeds):
                 plan, wall = run_plan(scenario, method, cfg, seed)
                 row = {"n_agents": m, "method": method, "seed": seed, **metrics_row(plan, wall)}
                 rows.append(row)
@@ -233,6 +233,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seeds", type=int, default=None, help="room-swap seeds (10)")
     parser.add_argument("--four-seeds", type=int, default=None, help="four-agent seeds (5)")
     parser.add_argument("--agents", default="8,16", help="room-swap sizes")
+    parser.add_argument("--seed-start", type=int, default=0, help="first seed of each cell")
     parser.add_argument("--drags", default="0,1,2", help="drag values of the single-agent runs")
     parser.add_argument("--no-shoot-four", dest="shoot_four", action="store_false",
                         help="skip the 32-dimensional shooting check of the four-agent runs")
