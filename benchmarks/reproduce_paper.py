@@ -187,10 +187,11 @@ def summarise_room(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "all_D_nonnegative":
                     bool(all(r["min_pair_clearance"] >= 0 for r in cell)),
                     "published": PUBLISHED.get((m, method)),
-                    # Below the straight-cubic bound means the path is not a real
+                    # A true cost (fine-grid integral; the published 200-point figure reads
+                    # ~2% low) below the straight-cubic bound means the path is not a real
                     # rest-to-rest trajectory (e.g. a boundary layer finer than the grid).
                     "runs_below_lower_bound": sum(
-                        r["cost"] < 0.995 * LOWER_BOUND.get(m, 0.0) for r in cell),
+                        r["cost_true"] < 0.99 * LOWER_BOUND.get(m, 0.0) for r in cell),
                     "lower_bound": LOWER_BOUND.get(m)})
     for s in out:
         pub = PUBLISHED.get((s["n_agents"], "tsympocnet"))

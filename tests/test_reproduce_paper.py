@@ -46,9 +46,11 @@ def test_one_pair_waiting_is_not_symmetric() -> None:
 
 
 def test_summary_statistics_and_targets() -> None:
-    rows = [{"n_agents": 8, "method": "tsympocnet", "cost": c, "min_pair_clearance": d,
+    rows = [{"n_agents": 8, "method": "tsympocnet", "cost": c, "cost_true": c * 1.02,
+             "min_pair_clearance": d,
              "runtime_s": 10.0, "terminal_error": 0.0} for c, d in ((0.072, 0.01), (0.074, 0.0))]
-    rows += [{"n_agents": 8, "method": "pinn", "cost": 0.09, "min_pair_clearance": -1e-3,
+    rows += [{"n_agents": 8, "method": "pinn", "cost": 0.09, "cost_true": 0.01,
+              "min_pair_clearance": -1e-3,
               "runtime_s": 5.0, "terminal_error": 0.3}]
     summary = {s["method"]: s for s in rp.summarise_room(rows)}
     ts = summary["tsympocnet"]
@@ -56,7 +58,7 @@ def test_summary_statistics_and_targets() -> None:
     assert ts["all_D_nonnegative"] and not summary["pinn"]["all_D_nonnegative"]
     assert ts["within_2pct_of_published_or_lower"] and ts["ahead_of_pinn_on_cost"]
     assert summary["pinn"]["max_terminal_error"] == 0.3
-    assert ts["runs_below_lower_bound"] == 0
+    assert ts["runs_below_lower_bound"] == 0 and summary["pinn"]["runs_below_lower_bound"] == 1
     table = rp.format_table(rp.summarise_room(rows))
     assert "| 8 | tsympocnet | 2 |" in table and "0.0720 +/- 0.0003" in table
 
