@@ -153,7 +153,7 @@ class PlanReplayPolicy(_PolicyBase):
     "midpoint"): of the three samplings it tracks best across plans, second order in
     dt for smooth plans and exact for plans held piecewise constant on a coarser
     grid; see :mod:`planners.reference` and the measured comparison in
-    ``docs/readme_policies.md``.
+    ``docs/policies.md``.
 
     Args:
         plan: The plan to replay.

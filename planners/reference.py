@@ -5,7 +5,7 @@ with a zero-order hold of length ``dt``. :func:`resample_plan` turns a plan into
 a :class:`PlanReference`: the planned state at every step time and one control
 to hold over every step.
 
-Control sampling (``sampling``), measured in ``docs/readme_policies.md``:
+Control sampling (``sampling``), measured in ``docs/policies.md``:
 
 - ``"midpoint"`` (default): u(t_k + dt/2), the plan's control at the step's middle
   (linear interpolation on the plan grid). Second order in dt for a smooth plan

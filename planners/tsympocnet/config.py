@@ -11,7 +11,7 @@ Presets (:func:`preset`):
   ``ORIGINAL_CODE.md`` section 4 (network sizes of section 1, float32, no warm-up in
   2-D except ``four_agents``, where the paper used it; the 3-D swarm used it).
 - ``fast``: the default of ``tsymp plan``, tuned on this machine for room_swap
-  (see ``docs/readme_planner.md`` for the measured numbers).
+  (see ``docs/planner.md`` for the measured numbers).
 """
 
 from __future__ import annotations
@@ -244,7 +244,7 @@ PRESETS: dict[str, TSympOCNetConfig] = {
     "published-swarm3d": _PUBLISHED_ROOM.replace(
         n_modules=6, width=60, hidden=600, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
         adam_steps=100_000, warmup=True),
-    # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see readme_planner.md.
+    # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see docs/planner.md.
     "fast": _PUBLISHED_ROOM.replace(
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
         lbfgs_steps=0, chunk=500),
