@@ -44,7 +44,8 @@ def _array(value: Any, shape: tuple[int | None, ...], key: str) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as err:
-        raise ValueError(f"`{key}` must be numeric with shape {_fmt(shape)}, got {value!r}") from err
+        raise ValueError(f"`{key}` must be numeric with shape {_fmt(shape)}, "
+                         f"got {value!r}") from err
     if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
         raise ValueError(f"`{key}` must have shape {_fmt(shape)}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):

@@ -4,8 +4,13 @@ from __future__ import annotations
 
 import argparse
 
-from planners.commands.plan import (add_plan_arguments, build_config, enable_compile_cache,
-                                    print_metrics, write_outputs)
+from planners.commands.plan import (
+    add_plan_arguments,
+    build_config,
+    enable_compile_cache,
+    print_metrics,
+    write_outputs,
+)
 from planners.solve import plan_scenario
 from tsymp_env.builtins import make_scenario
 
