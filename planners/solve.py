@@ -66,10 +66,22 @@ def plan_metrics(scenario: Scenario, times: np.ndarray, positions: np.ndarray,
     """The metrics of a plan: :func:`tsymp_env.metrics.trajectory_metrics` plus run data.
 
     ``cost_costate`` is trajectory_metrics' ``cost_control`` (trapezoid of
-    1/2|u|^2 + 1/2 c|v|^2 with the saved u = B^T p), renamed.
+    1/2|u|^2 + 1/2 c|v|^2 with the saved u = B^T p), renamed. ``start_error`` and
+    ``start_velocity_error`` mirror ``terminal_error`` at t = 0 (zero for TSympOCNet by
+    construction, a penalty residue for the PINN). ``kinematic_error`` is the largest
+    |dw/dt - v| over drones and times (dw/dt by second-order finite differences of the
+    saved positions): a model that fits x(t) = (w, v) without w' = v (the PINN when
+    under-trained) moves its positions at a speed its velocities and controls do not
+    show, so its position-based ``cost`` can read below any feasible plan's.
     """
     m = trajectory_metrics(scenario, times, positions, velocities, controls)
     m["cost_costate"] = m.pop("cost_control")
+    positions, velocities = np.asarray(positions, np.float64), np.asarray(velocities, np.float64)
+    m["start_error"] = float(np.linalg.norm(positions[0] - scenario.starts, axis=-1).max())
+    m["start_velocity_error"] = float(
+        np.linalg.norm(velocities[0] - scenario.start_velocities, axis=-1).max())
+    speed = np.gradient(positions, np.asarray(times, np.float64), axis=0, edge_order=2)
+    m["kinematic_error"] = float(np.linalg.norm(speed - velocities, axis=-1).max())
     m.update(hamiltonian_residual=float(hamiltonian_residual), runtime_s=float(runtime_s),
              iterations=int(iterations), seed=int(seed))
     return m

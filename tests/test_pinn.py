@@ -44,3 +44,34 @@ def test_plan_with_pinn_method():
     assert res.plan.meta["planner"] == "pinn"
     assert res.plan.positions.shape == (51, 1, 2)
     assert res.plan.meta["metrics"]["terminal_error"] > 0  # not exact by construction
+
+
+def test_plan_metrics_report_start_and_kinematic_error():
+    """start_error mirrors terminal_error at t = 0; kinematic_error = max |dw/dt - v|."""
+    from planners.solve import plan_metrics
+    s = make_scenario("single_obstacle")
+    t = np.linspace(0.0, s.horizon, 201)
+    tau = (t / s.horizon)[:, None, None]
+    w = s.starts + (s.goals - s.starts) * (3 * tau**2 - 2 * tau**3)  # rest-to-rest cubic
+    v = (s.goals - s.starts) * (6 * tau - 6 * tau**2) / s.horizon
+    kw = dict(hamiltonian_residual=0.0, runtime_s=0.0, iterations=0, seed=0)
+    m = plan_metrics(s, t, w, v, np.zeros_like(v), **kw)
+    assert m["start_error"] < 1e-12 and m["start_velocity_error"] < 1e-12
+    assert m["kinematic_error"] < 1e-4
+    # positions moving at constant speed while the velocity block stays at rest (the
+    # under-trained PINN's failure): kinematic_error shows the full speed
+    w_lin = s.starts + (s.goals - s.starts) * tau
+    m = plan_metrics(s, t, w_lin + 0.01, v, np.zeros_like(v), **kw)
+    speed = np.linalg.norm(s.goals - s.starts, axis=-1).max() / s.horizon
+    assert m["kinematic_error"] > 0.9 * speed
+    assert abs(m["start_error"] - 0.01 * np.sqrt(2)) < 1e-9
+
+
+def test_pinn_plan_reports_its_boundary_and_kinematic_errors():
+    res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
+                        n_times=51)
+    m = res.plan.meta["metrics"]
+    x0 = res.plan.positions[0]
+    assert m["start_error"] == pytest.approx(
+        float(np.linalg.norm(x0 - make_scenario("single_obstacle").starts, axis=-1).max()))
+    assert m["start_error"] > 0 and m["kinematic_error"] > 0  # penalty only: not exact
