@@ -15,8 +15,8 @@ import json
 import os
 from typing import Any
 
+from planners.commands import add_scenario_arguments, scenario_from_args
 from planners.evaluate import EvaluationConfig, evaluate_policy
-from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
 __all__ = ["COLUMNS", "bar_chart", "compare_methods", "markdown_table", "register", "run"]
@@ -149,11 +149,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Fly each --plan (replay and LQR tracking) and each --model (SB3 run of "
                     "`tsymp train-rl`) with the same seeded evaluation; print and write a "
                     "markdown table, compare.json and a bar chart.")
-    parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
-                        help="built-in scenario name or JSON file")
-    parser.add_argument("--drag", type=float, default=None, metavar="K", help="drag coefficient")
-    parser.add_argument("--agents", type=int, default=None, metavar="M",
-                        help="number of drones (room_swap only)")
+    add_scenario_arguments(parser)
     parser.add_argument("--plan", action="append", default=[], metavar="DIR",
                         help="plan.npz or directory of `tsymp plan` (repeatable)")
     parser.add_argument("--model", action="append", default=[], metavar="DIR",
@@ -187,7 +183,7 @@ def write_comparison(rows: list[dict[str, Any]], out: str, title: str,
 
 
 def run(args: argparse.Namespace) -> int:
-    scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
+    scenario = scenario_from_args(args)
     if args.wind is not None and len(args.wind) != scenario.dim:
         raise ValueError(f"--wind must have {scenario.dim} components for {scenario.name!r}, "
                          f"got {len(args.wind)}")

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from tsymp_env.builtins import make_scenario
+from planners.commands import add_scenario_arguments, scenario_from_args
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.metrics import trajectory_metrics
 
@@ -18,10 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Run one episode of DroneSwarmEnv with random or zero actions and print "
                     "the summary metrics of tsymp_env.metrics (cost, clearances, terminal "
                     "error), the summed reward and the env's running cost.")
-    parser.add_argument("--scenario", required=True,
-                        help="built-in scenario name (see `tsymp scenarios`) or JSON file")
-    parser.add_argument("--agents", type=int, default=None, metavar="M",
-                        help="number of drones (room_swap only)")
+    add_scenario_arguments(parser)
     parser.add_argument("--steps", type=int, default=None, metavar="N",
                         help="steps to run (default: T / dt = 200)")
     parser.add_argument("--policy", choices=("random", "zero"), default="random",
@@ -61,8 +58,7 @@ def rollout(scenario: Any, *, steps: int | None = None, policy: str = "random",
 
 
 def run(args: argparse.Namespace) -> int:
-    options = {} if args.agents is None else {"n_agents": args.agents}
-    scenario = make_scenario(args.scenario, **options)
+    scenario = scenario_from_args(args)
     out = rollout(scenario, steps=args.steps, policy=args.policy, seed=args.seed)
     metrics = trajectory_metrics(scenario, out["times"], out["positions"], out["velocities"],
                                  out["controls"])

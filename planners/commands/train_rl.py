@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from tsymp_env.builtins import make_scenario
+from planners.commands import add_scenario_arguments, scenario_from_args
 
 __all__ = ["register", "run"]
 
@@ -17,11 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "centralised (--mode central, the Gymnasium view). Writes DIR/model.zip, "
                     "vecnormalize.pkl, run.json (scenario, reward settings, seeds), "
                     "scenario.json, monitor.csv and training_curve.png. Needs the `rl` extra.")
-    parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
-                        help="built-in scenario name (see `tsymp scenarios`) or JSON file")
-    parser.add_argument("--agents", type=int, default=None, metavar="M",
-                        help="number of drones (room_swap only)")
-    parser.add_argument("--drag", type=float, default=None, metavar="K", help="drag coefficient")
+    add_scenario_arguments(parser)
     parser.add_argument("--algo", choices=("ppo", "sac"), required=True)
     parser.add_argument("--timesteps", type=int, default=300_000, metavar="N",
                         help="training timesteps, one per drone-step in mode shared "
@@ -51,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
 
     from planners.sb3 import RLConfig
 
-    scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
+    scenario = scenario_from_args(args)
     config = RLConfig(n_copies=args.n_copies)
     out = args.out or f"runs/rl/{scenario.name}_{args.algo}_{args.mode}"
     run_info = train_rl(scenario, algo=args.algo, timesteps=args.timesteps, mode=args.mode,
