@@ -1,8 +1,14 @@
 """The PINN baseline of the paper's section 4.2: two MLPs x(t), p(t), boundary by penalty.
 
-x(t) = MLP_x(tau) and p(t) = MLP_p(tau), tau = t / T, each 1 -> S -> ... -> S -> n
-(Glorot-normal, zero biases, the config's activation); x'(t), p'(t) come from one
-forward-mode JVP in t. It trains on the same loss (:func:`planners.tsympocnet.loss.
+x(t) = MLP_x(t) and p(t) = MLP_p(t), each 1 -> S -> ... -> S -> n (Glorot-normal,
+zero biases, the config's activation), on the raw time t in [0, T]; x'(t), p'(t) come
+from one forward-mode JVP in t. The input is deliberately not normalised to t / T:
+with tau = t / T every time derivative carries a factor 1 / T (0.1 for the room swap),
+so the Hamiltonian residual is T^2 times weaker against the boundary penalty and the
+fast preset's PINN settled on positions moving at constant speed while its velocity
+block started and ended at rest (room_swap M = 8: max |dw/dt - v| = 0.14, position cost
+0.0035 below the 0.072 lower bound); on raw t it reaches cost 0.087 (see
+``docs/planner.md``). It trains on the same loss (:func:`planners.tsympocnet.loss.
 physics_loss`: mean squared Hamiltonian residual plus ``boundary_weight`` times the
 mean squared boundary error, which here is a real penalty since nothing holds the
 ends) and the same trainer as TSympOCNet (:func:`planners.tsympocnet.train.train`);
@@ -35,10 +41,12 @@ class PINNParams(NamedTuple):
 
 def pinn_trajectory(params: PINNParams, t: jax.Array, horizon: float,
                     activation: str = "tanh") -> tuple[jax.Array, ...]:
-    """(x, p, x', p') at times `t` (N,), each (N, n)."""
+    """(x, p, x', p') at times `t` (N,), each (N, n); `horizon` is kept for the API only."""
+    del horizon  # the MLPs take the raw time (see the module docstring)
+
     def f(s: jax.Array) -> tuple[jax.Array, jax.Array]:
-        tau = (s / horizon)[:, None]
-        return mlp(params.x, tau, activation)[0], mlp(params.p, tau, activation)[0]
+        time = s[:, None]
+        return mlp(params.x, time, activation)[0], mlp(params.p, time, activation)[0]
 
     (x, p), (xdot, pdot) = jax.jvp(f, (t,), (jnp.ones_like(t),))
     return x, p, xdot, pdot

@@ -75,3 +75,18 @@ def test_pinn_plan_reports_its_boundary_and_kinematic_errors():
     assert m["start_error"] == pytest.approx(
         float(np.linalg.norm(x0 - make_scenario("single_obstacle").starts, axis=-1).max()))
     assert m["start_error"] > 0 and m["kinematic_error"] > 0  # penalty only: not exact
+
+
+@pytest.mark.slow
+def test_pinn_room_swap_8_fast_preset_connects_and_respects_lower_bound():
+    """The fast-preset PINN plan starts and ends at the boundary states, moves its positions
+    with its velocities, and costs at least the straight-line bound 0.072 (less the ~2 % the
+    published 200-point cost reads low). With the input t / T it read 0.0035, D < 0 and
+    max |dw/dt - v| = 0.14 (positions at constant speed, velocities at rest at the ends)."""
+    res = plan_scenario(make_scenario("room_swap", n_agents=8), method="pinn", preset="fast",
+                        seed=0, n_times=201)
+    m = res.plan.meta["metrics"]
+    assert m["start_error"] < 5e-3 and m["terminal_error"] < 5e-3
+    assert m["start_velocity_error"] < 5e-3 and m["terminal_velocity_error"] < 5e-3
+    assert m["kinematic_error"] < 0.1
+    assert m["cost"] >= 0.072 * 0.97
