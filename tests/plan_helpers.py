@@ -1,11 +1,6 @@
-"""Plans known in closed form, for testing policies without a trained planner.
+"""Test helpers: closed-form plans (see `planners.exact_plans`) and a planner around them.
 
-``cubic_plan``: the cubic Hermite path from (w0, v0) to (wT, vT) in time tau. It is
-dynamically exact for any drag (u = w'' + k v|v|), and without drag it is the
-minimum-energy solution of the unconstrained problem, with the costates of that
-LQ problem (p_v = u, p_w = -u', a constant).
-
-``CubicPlanner``: the same as a planner (``plan(scenario, warm_start)``), so the
+``CubicPlanner``: the cubic plan as a planner (``plan(scenario, warm_start)``), so the
 re-planning policy can be tested end to end in milliseconds.
 """
 
@@ -15,30 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
+from planners.exact_plans import cubic_plan
+from planners.plan import Plan
 from tsymp_env.scenario import Scenario
-
-
-def cubic_plan(scenario: Scenario, n_points: int = 2001, *, margin: float = 0.0) -> Plan:
-    """The cubic Hermite plan of `scenario` on `n_points` uniform times."""
-    tau = scenario.horizon
-    t = np.linspace(0.0, tau, n_points)[:, None, None]
-    w0, wT = scenario.starts[None], scenario.goals[None]
-    v0, vT = scenario.start_velocities[None], scenario.goal_velocities[None]
-    # w(t) = a + b t + c t^2 + d t^3 with the four boundary conditions.
-    a, b = w0, v0
-    c = (3 * (wT - w0) - (2 * v0 + vT) * tau) / tau**2
-    d = (2 * (w0 - wT) + (v0 + vT) * tau) / tau**3
-    w = a + b * t + c * t**2 + d * t**3
-    v = b + 2 * c * t + 3 * d * t**2
-    acc = 2 * c + 6 * d * t
-    u = acc + scenario.drag * v * np.abs(v)
-    p_w = np.broadcast_to(-6 * d, u.shape)
-    meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
-            "scenario": scenario.to_dict(), "planner": "cubic", "config": {}, "metrics": {},
-            "margin": margin}
-    return Plan(times=t[:, 0, 0], positions=w, velocities=v, controls=u,
-                costates=np.concatenate([p_w, u], axis=-1), meta=meta)
 
 
 class CubicPlanner:

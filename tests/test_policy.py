@@ -8,6 +8,7 @@ import scipy.linalg
 from plan_helpers import CubicPlanner, cubic_plan, parallel_lanes
 
 from planners.evaluate import rollout
+from planners.exact_plans import held_control_plan
 from planners.lqr import riccati_gains, step_jacobians
 from planners.policy import (
     PlanReplayPolicy,
@@ -51,28 +52,10 @@ def test_replay_reproduces_the_plan_with_the_order_of_its_sampling():
     assert errors["midpoint"][-1] < 2e-4
 
 
-def _held_plan(scenario, n_intervals, per_interval=10):
-    """Drag-free plan whose control is held on n_intervals (as the IPOPT baseline's)."""
-    from planners.plan import Plan
-
-    smooth = cubic_plan(scenario, 2 * n_intervals + 1)
-    held = smooth.controls[1::2]  # the cubic's control at each interval's middle
-    h = scenario.horizon / n_intervals
-    s = np.linspace(0.0, h, per_interval + 1)[:-1, None, None]
-    w, v, ws, vs, us = scenario.starts, scenario.start_velocities, [], [], []
-    for u in held:
-        ws.append(w + v * s + 0.5 * u * s**2)
-        vs.append(v + u * s)
-        us.append(np.broadcast_to(u, ws[-1].shape))
-        w, v = w + v * h + 0.5 * u * h**2, v + u * h
-    ws, vs, us = (np.concatenate(a + [b[None]]) for a, b in ((ws, w), (vs, v), (us, held[-1])))
-    times = np.linspace(0.0, scenario.horizon, len(ws))
-    return Plan(times, ws, vs, us, np.concatenate([us, us], -1), smooth.meta), ws[-1]
-
-
 def test_midpoint_replays_a_piecewise_constant_plan_exactly_and_average_does_not():
     env = lanes_env(3)  # dt = T / 200: two steps per plan interval
-    plan, final = _held_plan(env.scenario, 100)
+    plan = held_control_plan(env.scenario, 100)
+    final = plan.positions[-1]
     end = {}
     for sampling in ("midpoint", "average"):
         flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling), env)
