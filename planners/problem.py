@@ -19,6 +19,16 @@ published penalty (the code's version, which the published table used):
 and the optimal control is u = B^T p (the velocity block of p). The paper's second
 branch of beta_l has a typo (it keeps -log h); the code's C^1 branch is used here.
 
+``penalty_kind="sum"`` (not the paper's; a lever for many drones, issue #4) replaces the
+max by a sum over constraint entries of a barrier cut off at h = a (``cutoff``):
+
+    psi(h) = beta_l(h) + log a + h/a - 1   for h < a,   0 for h >= a,
+    U(h)   = sum_i psi(h_i),
+
+psi is beta_l minus its tangent at a, so it is C^1 (psi(a) = psi'(a) = 0) and every
+pair closer than a is pushed apart, not only the closest one: with the max, one
+gradient reaches a single pair per time sample however many pairs are in contact.
+
 With ``first_order=True`` the problem is the warm-up one of the published 3-D code:
 w' = u, x = positions only, H = 1/2|p|^2 - eps U(h(w)).
 """
@@ -35,7 +45,15 @@ import numpy as np
 from tsymp_env.geometry import Geometry, obstacle_clearances, pair_clearances, wall_clearances
 from tsymp_env.scenario import Scenario
 
-__all__ = ["ControlProblem", "log_barrier_penalty"]
+__all__ = ["PENALTIES", "ControlProblem", "cutoff_barrier_penalty", "log_barrier_penalty"]
+
+PENALTIES = ("max", "sum")
+
+
+def _beta(h: jax.Array, l: jax.Array | float) -> jax.Array:
+    """beta_l(h) elementwise (see module docstring)."""
+    safe = jnp.where(h > l, h, l)  # keeps log finite and its gradient NaN-free
+    return jnp.where(h > l, -jnp.log(safe), -jnp.log(l) + 0.5 * (((h - 2.0 * l) / l) ** 2 - 1.0))
 
 
 def log_barrier_penalty(h: jax.Array, l: jax.Array | float) -> jax.Array:
@@ -48,10 +66,21 @@ def log_barrier_penalty(h: jax.Array, l: jax.Array | float) -> jax.Array:
     h = jnp.ravel(h)
     if h.size == 0:
         return jnp.zeros((), dtype=h.dtype)
-    safe = jnp.where(h > l, h, l)  # keeps log finite and its gradient NaN-free
-    beta = jnp.where(h > l, -jnp.log(safe),
-                     -jnp.log(l) + 0.5 * (((h - 2.0 * l) / l) ** 2 - 1.0))
-    return jnp.maximum(0.0, jnp.max(beta))
+    return jnp.maximum(0.0, jnp.max(_beta(h, l)))
+
+
+def cutoff_barrier_penalty(h: jax.Array, l: jax.Array | float, cutoff: float) -> jax.Array:
+    """U(h) = sum_i psi(h_i), the C^1 barrier cut off at `cutoff` (see module docstring).
+
+    Args:
+        h: Constraint values, any shape (flattened).
+        l: Width l > 0 of the quadratic branch (below `cutoff`).
+        cutoff: Clearance a > l from which a constraint contributes nothing.
+    """
+    h = jnp.ravel(h)
+    near = h < cutoff
+    psi = _beta(h, l) + jnp.log(cutoff) + h / cutoff - 1.0
+    return jnp.sum(jnp.where(near, psi, 0.0))
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -72,6 +101,8 @@ class ControlProblem:
         x0: Initial state, shape (n,).
         xT: Final state, shape (n,).
         first_order: The warm-up problem w' = u (x = positions only).
+        penalty_kind: "max" (published) or "sum" (cut-off barrier summed over constraints).
+        cutoff: Clearance a from which the "sum" penalty vanishes (> the stage's l).
     """
 
     n_agents: int
@@ -84,8 +115,15 @@ class ControlProblem:
     x0: np.ndarray
     xT: np.ndarray
     first_order: bool = False
+    penalty_kind: str = "max"
+    cutoff: float = 0.1
 
     def __post_init__(self) -> None:
+        if self.penalty_kind not in PENALTIES:
+            raise ValueError(f"`penalty_kind` must be one of {list(PENALTIES)}, "
+                             f"got {self.penalty_kind!r}")
+        if not (isinstance(self.cutoff, (int, float)) and 0 < self.cutoff < float("inf")):
+            raise ValueError(f"`cutoff` must be a finite number > 0, got {self.cutoff!r}")
         n = self.state_dim
         for key in ("x0", "xT"):
             value = np.asarray(getattr(self, key), dtype=np.float64)
@@ -95,7 +133,8 @@ class ControlProblem:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, *, margin: float = 0.0,
-                      first_order: bool = False) -> ControlProblem:
+                      first_order: bool = False, penalty_kind: str = "max",
+                      cutoff: float = 0.1) -> ControlProblem:
         """The problem of `scenario`, with the drone radius inflated by `margin` >= 0."""
         if not margin >= 0:
             raise ValueError(f"`margin` must be >= 0, got {margin!r}")
@@ -107,7 +146,8 @@ class ControlProblem:
         return cls(n_agents=scenario.n_agents, dim=scenario.dim, horizon=scenario.horizon,
                    drag=scenario.drag, velocity_cost=scenario.velocity_cost,
                    radius=scenario.radius + margin, geometry=scenario.geometry(),
-                   x0=x0, xT=xT, first_order=first_order)
+                   x0=x0, xT=xT, first_order=first_order, penalty_kind=penalty_kind,
+                   cutoff=cutoff)
 
     def with_boundary(self, x0: Any, xT: Any) -> ControlProblem:
         """A copy with other boundary states (the warm-up continuation moves them)."""
@@ -144,6 +184,8 @@ class ControlProblem:
 
     def penalty(self, x: jax.Array, eps: jax.Array | float, l: jax.Array | float) -> jax.Array:
         """eps * U_l(h(x)) of one state."""
+        if self.penalty_kind == "sum":
+            return eps * cutoff_barrier_penalty(self.constraints(x), l, self.cutoff)
         return eps * log_barrier_penalty(self.constraints(x), l)
 
     def dynamics(self, x: jax.Array, u: jax.Array) -> jax.Array:

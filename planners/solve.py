@@ -153,7 +153,7 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
     if not isinstance(scenario, Scenario):
         scenario = make_scenario(scenario)
     cfg = resolve_config(config, preset)
-    problem = ControlProblem.from_scenario(scenario, margin=margin)
+    problem = ControlProblem.from_scenario(scenario, margin=margin, **cfg.problem_options())
     with _precision(cfg):
         result = train(problem, cfg, METHODS[method], key=jax.random.PRNGKey(int(seed)),
                        init_params=init_params, progress=progress,

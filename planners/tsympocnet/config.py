@@ -23,6 +23,8 @@ import tomllib
 from dataclasses import dataclass
 from typing import Any
 
+from planners.problem import PENALTIES
+
 __all__ = ["PRESETS", "TSympOCNetConfig", "load_config", "preset", "preset_for_scenario"]
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
@@ -77,6 +79,10 @@ class TSympOCNetConfig:
             (rounded up to whole chunks).
         pinn_width: Hidden width of the PINN's MLPs; None means max(100, n).
         pinn_depth: Hidden layers of the PINN's MLPs.
+        penalty: "max" (published: the max over all constraints) or "sum" (a C^1
+            barrier summed over every constraint closer than `penalty_cutoff`; see
+            :mod:`planners.problem`).
+        penalty_cutoff: Clearance from which the "sum" penalty vanishes (> every l).
     """
 
     n_modules: int = 4
@@ -103,6 +109,8 @@ class TSympOCNetConfig:
     checkpoint_every: int = 5000
     pinn_width: int | None = None
     pinn_depth: int = 3
+    penalty: str = "max"
+    penalty_cutoff: float = 0.1
 
     def __post_init__(self) -> None:
         _positive_int("n_modules", self.n_modules)
@@ -132,6 +140,12 @@ class TSympOCNetConfig:
         if self.dtype not in _DTYPES:
             raise ValueError(f"`dtype` must be one of {list(_DTYPES)}, got {self.dtype!r}")
         _positive_int("chunk", self.chunk)
+        if self.penalty not in PENALTIES:
+            raise ValueError(f"`penalty` must be one of {list(PENALTIES)}, got {self.penalty!r}")
+        _positive_float("penalty_cutoff", self.penalty_cutoff)
+        if self.penalty == "sum" and self.penalty_cutoff <= max(l for _, l in self.schedule()):
+            raise ValueError(f"`penalty_cutoff` ({self.penalty_cutoff!r}) must exceed every "
+                             f"stage's l (l0 = {self.l0!r}) for penalty 'sum'")
         _positive_int("checkpoint_every", self.checkpoint_every)
 
     @property
@@ -161,6 +175,10 @@ class TSympOCNetConfig:
     def pinn_hidden(self, n: int) -> int:
         """PINN hidden width for state dimension n."""
         return max(100, n) if self.pinn_width is None else self.pinn_width
+
+    def problem_options(self) -> dict[str, Any]:
+        """Keyword arguments of :meth:`planners.problem.ControlProblem.from_scenario`."""
+        return {"penalty_kind": self.penalty, "cutoff": self.penalty_cutoff}
 
     def replace(self, **changes: Any) -> TSympOCNetConfig:
         """A validated copy with some fields changed."""
