@@ -155,18 +155,26 @@ def part_four(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def part_room(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
-    rows = []
-    for m in args.agents:
-        scenario = make_scenario("room_swap", n_agents=m)
-        for method in ("tsympocnet", "pinn"):
-            cfg = room_config(method, args)
-            for seed in range(args.seed_start, args.seed_start + args.seeds):
-                plan, wall = run_plan(scenario, method, cfg, seed)
-                row = {"n_agents": m, "method": method, "seed": seed, **metrics_row(plan, wall)}
+def part_room(args: argparse.Namespace, log: Any,
+              on_row: Any = None) -> list[dict[str, Any]]:
+    """Room-swap runs, seed by seed over every (M, method) cell.
+
+    The seed is the outer loop so that a run cut short leaves every cell with the same
+    number of seeds; `on_row(rows)` is called after each run (the caller saves them).
+    """
+    rows: list[dict[str, Any]] = []
+    scenarios = {m: make_scenario("room_swap", n_agents=m) for m in args.agents}
+    for seed in range(args.seed_start, args.seed_start + args.seeds):
+        for m in args.agents:
+            for method in ("tsympocnet", "pinn"):
+                plan, wall = run_plan(scenarios[m], method, room_config(method, args), seed)
+                row = {"n_agents": m, "method": method, "seed": seed, **metrics_row(plan, wall),
+                       "load_after": _uptime()}
                 rows.append(row)
                 log(f"room M={m} {method} seed={seed}: cost {row['cost']:.5f}  D "
                     f"{row['min_pair_clearance']:.2e}  runtime {row['runtime_s']:.0f} s")
+                if on_row is not None:
+                    on_row(rows)
     return rows
 
 
@@ -219,6 +227,15 @@ def format_table(summary: list[dict[str, Any]]) -> str:
                      f"{pm(s['D'], '.1e')} | {s['max_terminal_error']:.1e} | "
                      + " | ".join(pub_cols) + " |")
     return "\n".join(lines)
+
+
+def _uptime() -> str | None:
+    """`uptime`'s load averages (the machine is shared), or None where unavailable."""
+    try:
+        with open("/proc/loadavg", encoding="utf-8") as f:
+            return "load average " + " ".join(f.read().split()[:3])
+    except OSError:
+        return None
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -290,9 +307,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             r["symmetric_rotating"] for r in rows), "of": len(rows)}
         save()
     if "room" in args.parts:
-        rows = part_room(args, log)
-        results["room_swap"] = {"runs": rows, "summary": summarise_room(rows)}
-        save()
+        def save_room(rows: list[dict[str, Any]]) -> None:
+            # Other parts may be written by another process meanwhile: reread, replace
+            # only this part's keys, write.
+            # (this process's own other parts are on disk already).
+            nonlocal results
+            if os.path.exists(args.out):
+                with open(args.out, encoding="utf-8") as f:
+                    results = {**json.load(f), "machine": results["machine"],
+                               "gap_target": GAP_TARGET}
+            results.setdefault("commands", {})["room"] = {
+                "command": command, "preset": args.preset, "room_scale": args.room_scale,
+                "seeds": sorted({r["seed"] for r in rows})}
+            results["room_swap"] = {"runs": rows, "summary": summarise_room(rows)}
+            save()
+
+        rows = part_room(args, log, save_room)
+        save_room(rows)
         print("\nRoom swap, this machine beside the published table (ORIGINAL_CODE.md s. 7):")
         print(format_table(results["room_swap"]["summary"]))
     save()

@@ -1,0 +1,76 @@
+"""The multi-seed room-swap runs of ``benchmarks/reproduce_paper.py --parts room``.
+
+The planner itself is replaced by a stand-in that returns recorded metrics (these tests
+check the benchmark's bookkeeping, not training): seeds are the outer loop, every run is
+saved as it finishes, and a save keeps what another process wrote to the results file
+meanwhile (the circle parts are run by separate processes on the same file).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "reproduce_paper.py")
+_spec = importlib.util.spec_from_file_location("reproduce_paper_seeds", _PATH)
+rp = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(rp)  # type: ignore[union-attr]
+
+
+def _fake_plan(cost: float) -> Any:
+    metrics = {"cost": cost, "cost_true": cost * 1.02, "cost_costate": cost,
+               "min_pair_clearance": 1e-3, "min_obstacle_clearance": None,
+               "min_wall_clearance": 0.02, "terminal_error": 0.0,
+               "hamiltonian_residual": 1e-6, "runtime_s": 1.0, "iterations": 10}
+    return SimpleNamespace(meta={"metrics": metrics})
+
+
+@pytest.fixture
+def room_run(monkeypatch: pytest.MonkeyPatch,
+             tmp_path: Any) -> tuple[list[tuple[int, str, int]], dict[str, Any]]:
+    """The runs made by a 2-seed room part and the results file it leaves."""
+    out = tmp_path / "results.json"
+    out.write_text(json.dumps({"single_obstacle": ["kept"], "commands": {"single": "c1"}}))
+    seen: list[tuple[int, str, int]] = []
+
+    def run_plan(scenario: Any, method: str, cfg: Any, seed: int) -> tuple[Any, float]:
+        seen.append((scenario.n_agents, method, seed))
+        if len(seen) == 2:  # another process writes its part while the room part runs
+            data = json.loads(out.read_text())
+            data["four_agents"] = {"of": 5}
+            data["commands"]["four"] = "c2"
+            out.write_text(json.dumps(data))
+        on_disk = json.loads(out.read_text())
+        if len(seen) > 1:  # the previous run is already saved
+            assert len(on_disk["room_swap"]["runs"]) == len(seen) - 1
+        return _fake_plan(0.07 + 0.001 * seed), 1.0
+
+    monkeypatch.setattr(rp, "run_plan", run_plan)
+    rp.main(["--parts", "room", "--seeds", "2", "--agents", "8,16", "--seed-start", "3",
+             "--out", str(out)])
+    return seen, json.loads(out.read_text())
+
+
+def test_seeds_are_the_outer_loop(room_run: Any) -> None:
+    runs, _ = room_run
+    assert runs == [(8, "tsympocnet", 3), (8, "pinn", 3), (16, "tsympocnet", 3),
+                    (16, "pinn", 3), (8, "tsympocnet", 4), (8, "pinn", 4),
+                    (16, "tsympocnet", 4), (16, "pinn", 4)]
+
+
+def test_saves_keep_what_other_processes_wrote(room_run: Any) -> None:
+    _, data = room_run
+    assert data["single_obstacle"] == ["kept"] and data["four_agents"] == {"of": 5}
+    assert data["commands"]["single"] == "c1" and data["commands"]["four"] == "c2"
+    room = data["commands"]["room"]
+    assert room["seeds"] == [3, 4] and "--seeds 2" in room["command"]
+    assert len(data["room_swap"]["runs"]) == 8
+    assert all(r["load_after"].startswith("load average") for r in data["room_swap"]["runs"])
+    cells = {(s["n_agents"], s["method"]): s["runs"] for s in data["room_swap"]["summary"]}
+    assert cells == {(8, "tsympocnet"): 2, (8, "pinn"): 2, (16, "tsympocnet"): 2,
+                     (16, "pinn"): 2}
