@@ -25,10 +25,12 @@ from typing import Any
 
 from planners.problem import PENALTIES
 
-__all__ = ["PRESETS", "TSympOCNetConfig", "load_config", "preset", "preset_for_scenario"]
+__all__ = ["PRESETS", "TSympOCNetConfig", "default_preset", "load_config", "preset",
+           "preset_for_scenario"]
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
 _DTYPES = ("float32", "float64")
+INITIAL_GUESSES = ("latent", "routes")
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
@@ -83,6 +85,10 @@ class TSympOCNetConfig:
             barrier summed over every constraint closer than `penalty_cutoff`; see
             :mod:`planners.problem`).
         penalty_cutoff: Clearance from which the "sum" penalty vanishes (> every l).
+        initial_guess: "latent" (published: the network starts near the identity, so the
+            plan starts on the latent straight lines) or "routes" (the network is first
+            fitted to collision-free grid routes, :mod:`planners.tsympocnet.routes`;
+            2-D scenarios with a room only, no warm-up).
     """
 
     n_modules: int = 4
@@ -111,6 +117,7 @@ class TSympOCNetConfig:
     pinn_depth: int = 3
     penalty: str = "max"
     penalty_cutoff: float = 0.1
+    initial_guess: str = "latent"
 
     def __post_init__(self) -> None:
         _positive_int("n_modules", self.n_modules)
@@ -143,6 +150,12 @@ class TSympOCNetConfig:
         if self.penalty not in PENALTIES:
             raise ValueError(f"`penalty` must be one of {list(PENALTIES)}, got {self.penalty!r}")
         _positive_float("penalty_cutoff", self.penalty_cutoff)
+        if self.initial_guess not in INITIAL_GUESSES:
+            raise ValueError(f"`initial_guess` must be one of {list(INITIAL_GUESSES)}, "
+                             f"got {self.initial_guess!r}")
+        if self.initial_guess == "routes" and self.warmup:
+            raise ValueError("`warmup=True` cannot be combined with `initial_guess='routes'` "
+                             "(the routes replace the warm-up's start); set one of them")
         if self.penalty == "sum" and self.penalty_cutoff <= max(l for _, l in self.schedule()):
             raise ValueError(f"`penalty_cutoff` ({self.penalty_cutoff!r}) must exceed every "
                              f"stage's l (l0 = {self.l0!r}) for penalty 'sum'")
@@ -266,6 +279,11 @@ PRESETS: dict[str, TSympOCNetConfig] = {
     "fast": _PUBLISHED_ROOM.replace(
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
         lbfgs_steps=0, chunk=500),
+    # The maze (default of `tsymp plan --scenario maze`): starts from grid routes fitted
+    # by the network, then eps 1e-3 -> 6e-5 at l = 1e-3; see docs/readme_maze.md.
+    "fast-maze": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
+        n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
 }
 
 
@@ -282,3 +300,12 @@ def preset_for_scenario(scenario_name: str) -> str | None:
         if scenario_name == base or scenario_name.startswith(base + "_"):
             return f"published-{base}"
     return None
+
+
+def default_preset(scenario_name: str) -> str:
+    """The preset ``tsymp plan`` uses without --preset/--config: "fast-maze" for the maze.
+
+    Every other scenario gets "fast" (``planners.solve.DEFAULT_PRESET``). The maze gets
+    its own because from the straight-line start its paths end up through the walls.
+    """
+    return "fast-maze" if preset_for_scenario(scenario_name) == "published-maze" else "fast"

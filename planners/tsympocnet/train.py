@@ -39,6 +39,7 @@ from planners.tsympocnet.checkpoint import (
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import LatentTrajectory, solve_latent
 from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_times
+from planners.tsympocnet.routes import route_init_params
 
 __all__ = ["StageData", "TrainResult", "TrainState", "Trainer", "TrainingDivergedError",
            "train"]
@@ -257,9 +258,15 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
         raise ValueError("`problem` must be the second-order problem; the warm-up one is "
                          "built from it")
     start = time.perf_counter()
+    ckpt = os.path.join(checkpoint_dir, CHECKPOINT_NAME) if checkpoint_dir else None
+    main_model = model_fn(problem, config)
+    resuming = bool(resume and ckpt and os.path.exists(ckpt))
+    if init_params is None and config.initial_guess == "routes" and not resuming:
+        init_params = route_init_params(problem, config, main_model,
+                                        key=jax.random.fold_in(key, 2_000))
     with_warmup = config.warmup and init_params is None
     tasks = _tasks(config, with_warmup)
-    trainers: dict[str, Trainer] = {"main": Trainer(model_fn(problem, config), problem, config)}
+    trainers: dict[str, Trainer] = {"main": Trainer(main_model, problem, config)}
     warm_problem = None
     if with_warmup:
         warm_problem = ControlProblem(**{**problem.__dict__, "first_order": True,
@@ -274,8 +281,7 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
     params: Any = None
     state: TrainState | None = None
     first = 0
-    ckpt = os.path.join(checkpoint_dir, CHECKPOINT_NAME) if checkpoint_dir else None
-    if resume and ckpt and os.path.exists(ckpt):
+    if resuming:
         meta = read_checkpoint_meta(ckpt)
         if meta.get("config") != config.to_dict() or meta.get("n_tasks") != len(tasks):
             raise ValueError(f"{ckpt}: the checkpoint was written with another config; "
