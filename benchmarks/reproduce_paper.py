@@ -7,7 +7,11 @@ Experiments (``ORIGINAL_CODE.md`` sections 4-7):
   (max position gap below 1e-2).
 - ``four``: four drones corner to corner round the circle, cost 1/2(|u|^2 + |v|^2),
   with the warm-up, 5 seeds. Reports each seed's cost, whether it reached the
-  symmetric rotating solution, and the shooting gap.
+  symmetric rotating solution, the symmetry of the warm-up's boundary velocities, and
+  two shooting gaps: the paper's validation (one drone shot round the circle without
+  the pair constraints, rotated by 90, 180, 270 degrees:
+  :mod:`planners.rotated_validation`, with the final eps and with eps/4, the share of
+  the published max penalty in a four-way tie) and the full 32-dimensional attempt.
 - ``room``: room swap with M = 8 and 16, 10 seeds each, TSympOCNet and PINN:
   mean and standard deviation of cost, D and runtime, beside the published table.
 
@@ -47,6 +51,7 @@ from typing import Any
 
 import numpy as np
 
+from planners.rotated_validation import validate_by_rotation
 from planners.shooting import validate_by_shooting
 from planners.solve import plan_scenario
 from planners.tsympocnet.config import TSympOCNetConfig, preset
@@ -64,6 +69,13 @@ QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (x, y) -> (y, -x), clockwi
 
 
 def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
+    """The published preset of a circle scenario; with ``--preset fast`` its steps scaled.
+
+    Variants measured for the single drone at 1/4 of the Adam steps (k = 2, shooting
+    gap 1.36e-2 with this config), neither below 1e-2: a cosine-decayed Adam (1.13e-2)
+    and the published 1000 L-BFGS iterations per stage (2.24e-2, although its residual
+    was lower); see ``docs/readme_section41.md``.
+    """
     cfg = preset(f"published-{name}")
     return cfg if args.preset == "published" else cfg.scaled(args.scale)
 
@@ -130,6 +142,7 @@ def part_single(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
         plan, wall = run_plan(make_scenario("single_obstacle", drag=k), "tsympocnet", cfg, 0)
         row = {"drag": k, "seed": 0, **metrics_row(plan, wall), "shooting": shooting_check(plan)}
         row["avoids_obstacle"] = bool(row["min_obstacle_clearance"] >= 0)
+        row.update(command=args.command, config=cfg.to_dict(), load_after=_uptime())
         rows.append(row)
         log(f"single k={k:g}: cost {row['cost']:.5f}  obstacle clearance "
             f"{row['min_obstacle_clearance']:.4f}  shooting gap "
@@ -138,19 +151,54 @@ def part_single(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def part_four(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
+def warmup_symmetry(plan: Any) -> float | None:
+    """max_i |v_{i+1} - R v_i| of the warm-up's boundary velocities (None without warm-up).
+
+    The first-order warm-up fixes the Newtonian problem's first boundary velocities, so
+    a symmetric rotating warm-up is what steers the main phase to the symmetric solution.
+    """
+    warm = plan.meta.get("warmup_velocities")
+    if not warm:
+        return None
+    v = np.asarray(warm, np.float64).reshape(2, 4, 2)  # (t = 0, T), drones, xy
+    return float(np.max(np.linalg.norm(np.roll(v, -1, axis=1) - v @ QUARTER_TURN.T, axis=-1)))
+
+
+def rotated_check(plan: Any, eps_scale: float) -> dict[str, Any]:
+    """The paper's validation: one drone shot (circle, no pairs), rotated, against the plan."""
+    rep = validate_by_rotation(plan, eps_scale=eps_scale)
+    return {"converged": rep.converged, "max_position_gap": rep.max_position_gap,
+            "agent_gaps": rep.agent_gaps.tolist(), "plan_asymmetry": rep.plan_asymmetry,
+            "segments": rep.segments, "residual_norm": rep.residual_norm,
+            "initial_residual_norm": rep.initial_residual_norm, "iterations": rep.iterations,
+            "eps": rep.eps, "l": rep.l, "four_times_single_cost": 4 * rep.single_cost,
+            "runtime_s": rep.runtime_s, "message": rep.message,
+            "agrees": bool(rep.converged and rep.max_position_gap < GAP_TARGET)}
+
+
+def part_four(args: argparse.Namespace, log: Any,
+              on_row: Any = None) -> list[dict[str, Any]]:
     cfg = circle_config("four_agents", args)
     scenario = make_scenario("four_agents")
     rows = []
     for seed in range(args.seed_start, args.seed_start + args.four_seeds):
         plan, wall = run_plan(scenario, "tsympocnet", cfg, seed)
         row = {"seed": seed, "warmup": cfg.warmup, **metrics_row(plan, wall),
-               **symmetry(plan.positions, plan.velocities)}
+               **symmetry(plan.positions, plan.velocities),
+               "warmup_velocity_symmetry_error": warmup_symmetry(plan)}
+        row["rotated_shooting"] = {f"eps_x{s:g}": rotated_check(plan, s) for s in (1.0, 0.25)}
         row["shooting"] = shooting_check(plan) if args.shoot_four else None
+        row.update(command=args.command, config=cfg.to_dict(), load_after=_uptime())
         rows.append(row)
+        if on_row is not None:
+            on_row(rows)
         gap = "-" if row["shooting"] is None else f"{row['shooting']['max_position_gap']:.2e}"
+        rot = row["rotated_shooting"]
         log(f"four seed={seed}: cost {row['cost']:.5f}  symmetry error "
             f"{row['symmetry_error']:.4f}  symmetric rotating {row['symmetric_rotating']}  "
+            f"warm-up velocity symmetry error {row['warmup_velocity_symmetry_error']:.3f}  "
+            f"rotated gap {rot['eps_x1']['max_position_gap']:.2e} (eps), "
+            f"{rot['eps_x0.25']['max_position_gap']:.2e} (eps/4)  "
             f"D {row['min_pair_clearance']:.4f}  shooting gap {gap}  {wall:.0f} s")
     return rows
 
@@ -229,6 +277,36 @@ def format_table(summary: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def merge_rows(path: str, key: str, new: list[dict[str, Any]], by: str) -> list[dict[str, Any]]:
+    """The rows of `key` in the results file at `path`, those with `by` equal to a new
+    row's replaced by it (so drags or seeds run in separate processes add up)."""
+    old: Any = []
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            old = json.load(f).get(key, [])
+    old = old.get("runs", []) if isinstance(old, dict) else old
+    fresh = {r[by] for r in new}
+    return sorted([r for r in old if r.get(by) not in fresh] + new, key=lambda r: r[by])
+
+
+def merge_results(path: str, updates: dict[str, Any], part: str,
+                  rows: list[dict[str, Any]]) -> None:
+    """Rereads the results file, sets `updates` and the part's commands, writes it.
+
+    Other parts (another process may be writing them) are kept as they are on disk.
+    """
+    results: dict[str, Any] = {}
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            results = json.load(f)
+    results.update(updates)
+    commands = sorted({r.get("command") or "(command not recorded)" for r in rows})
+    results.setdefault("commands", {})[part] = {
+        "command": " ; ".join(commands), "note": "each row records its own command and config"}
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(results, f, indent=1)
+
+
 def _uptime() -> str | None:
     """`uptime`'s load averages (the machine is shared), or None where unavailable."""
     try:
@@ -286,6 +364,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         with open(args.out, encoding="utf-8") as f:
             results = json.load(f)
     command = " ".join(["benchmarks/reproduce_paper.py", *(sys.argv[1:] if argv is None else argv)])
+    args.command = command
     results.setdefault("commands", {})
     results.update(machine=f"{platform.machine()}, {os.cpu_count()} CPUs (shared)",
                    gap_target=GAP_TARGET)
@@ -299,13 +378,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             json.dump(results, f, indent=1)
 
     if "single" in args.parts:
-        results["single_obstacle"] = part_single(args, log)
-        save()
+        rows = merge_rows(args.out, "single_obstacle", part_single(args, log), "drag")
+        merge_results(args.out, {"single_obstacle": rows}, "single", rows)
     if "four" in args.parts:
-        rows = part_four(args, log)
-        results["four_agents"] = {"runs": rows, "symmetric_rotating": sum(
-            r["symmetric_rotating"] for r in rows), "of": len(rows)}
-        save()
+        def save_four(new: list[dict[str, Any]]) -> None:
+            rows = merge_rows(args.out, "four_agents", new, "seed")
+            merge_results(args.out, {"four_agents": {
+                "runs": rows, "symmetric_rotating": sum(r["symmetric_rotating"] for r in rows),
+                "of": len(rows),
+                "rotated_shooting_agrees": {key: sum(bool((r.get("rotated_shooting") or {})
+                                                          .get(key, {}).get("agrees"))
+                                                     for r in rows)
+                                            for key in ("eps_x1", "eps_x0.25")}}}, "four", rows)
+
+        part_four(args, log, save_four)
+    if {"single", "four"} & set(args.parts):
+        with open(args.out, encoding="utf-8") as f:  # what merge_results wrote
+            results = {**json.load(f), "machine": results["machine"], "gap_target": GAP_TARGET}
     if "room" in args.parts:
         def save_room(rows: list[dict[str, Any]]) -> None:
             # Other parts may be written by another process meanwhile: reread, replace
