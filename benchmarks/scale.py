@@ -58,8 +58,12 @@ def straight_line_bound(scenario: Any) -> float:
 
 
 def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
-            preset: str | None) -> dict[str, Any]:
-    """Runs one plan in this process and returns its row (called in the subprocess)."""
+            preset: str | None, plans_dir: str | None = None) -> dict[str, Any]:
+    """Runs one plan in this process and returns its row (called in the subprocess).
+
+    With `plans_dir`, the plan is saved there as ``<method>_<scenario>_<seed>.npz`` with
+    an animation beside it (``.gif``).
+    """
     scenario = make(scenario_name)
     started = time.perf_counter()
     if method == "ipopt":
@@ -71,6 +75,15 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
 
         plan = plan_scenario(scenario, method=method, preset=preset, seed=seed).plan
     wall = time.perf_counter() - started
+    if plans_dir:
+        from planners.plan import save_plan
+        from tsymp_env.render import save_trajectory_gif
+
+        os.makedirs(plans_dir, exist_ok=True)
+        stem = os.path.join(plans_dir, f"{method}_{scenario_name}_{seed}")
+        save_plan(plan, stem + ".npz")
+        save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
+                            max_frames=60, size=320)
     m = plan.meta["metrics"]
     return {"method": method, "scenario": scenario_name, "seed": seed, "preset": preset,
             "n_agents": scenario.n_agents, "cost": m["cost"], "cost_true": m["cost_true"],
@@ -84,12 +97,13 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
 
 
 def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,
-                 preset: str | None, slack: float) -> dict[str, Any]:
+                 preset: str | None, slack: float, plans_dir: str | None = None
+                 ) -> dict[str, Any]:
     """`run_one` in a subprocess, killed after `time_limit` + `slack` seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "row.json")
         cmd = [sys.executable, os.path.abspath(__file__), "--_worker", out, method,
-               scenario_name, str(seed), str(time_limit), preset or ""]
+               scenario_name, str(seed), str(time_limit), preset or "", plans_dir or ""]
         env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
         started = time.perf_counter()
         try:
@@ -162,8 +176,9 @@ def _csv(text: str, allowed: tuple[str, ...] | None, key: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--_worker":
-        out, method, scenario, seed, limit, preset = argv[1:7]
-        row = run_one(method, scenario, int(seed), float(limit), preset or None)
+        out, method, scenario, seed, limit, preset, plans_dir = argv[1:8]
+        row = run_one(method, scenario, int(seed), float(limit), preset or None,
+                      plans_dir or None)
         with open(out, "w", encoding="utf-8") as f:
             json.dump(row, f)
         return 0
@@ -179,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--slack", type=float, default=120.0,
                         help="extra seconds before a run is killed (set-up, scoring)")
     parser.add_argument("--out", default=DEFAULT_OUT)
+    parser.add_argument("--plans-dir", default=None,
+                        help="save every plan (.npz) and its animation (.gif) there")
     parser.add_argument("--table", action="store_true", help="print the stored table only")
     args = parser.parse_args(argv)
     if args.table:
@@ -198,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
                 load = os.getloadavg()[0]
                 print(f"running {method} on {scenario} (seed {seed}, limit {limit:.0f} s, "
                       f"load {load:.1f}) ...", flush=True)
-                row = run_isolated(method, scenario, seed, limit, args.preset, args.slack)
+                row = run_isolated(method, scenario, seed, limit, args.preset, args.slack,
+                                   args.plans_dir)
                 row["load_before"], row["load_after"] = load, os.getloadavg()[0]
                 rows = [r for r in _load(args.out) if (r["method"], r["scenario"], r["seed"])
                         != (method, scenario, seed)] + [row]

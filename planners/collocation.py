@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from planners.guesses import roundabout_paths
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
 from tsymp_env.geometry import obstacle_clearances, pair_clearance_matrix, wall_clearances
 from tsymp_env.metrics import trajectory_metrics
@@ -263,30 +264,6 @@ def _rk4(x: Any, u: Any, h: Any, drag: float, half: int, substeps: int, abs_: An
     return x
 
 
-def _hermite(scenario: Scenario, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cubic Hermite path through the boundary states: positions and velocities (K, M, dim)."""
-    T, t = scenario.horizon, tau[:, None, None]
-    w0, wT, v0, vT = scenario.starts, scenario.goals, scenario.start_velocities, \
-        scenario.goal_velocities
-    h = (2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2)
-    dh = (6 * t**2 - 6 * t, 3 * t**2 - 4 * t + 1, -6 * t**2 + 6 * t, 3 * t**2 - 2 * t)
-    w = h[0] * w0 + h[1] * T * v0 + h[2] * wT + h[3] * T * vT
-    v = (dh[0] * w0 + dh[2] * wT) / T + dh[1] * v0 + dh[3] * vT
-    return w, v
-
-
-def _right_normals(scenario: Scenario) -> np.ndarray:
-    delta = scenario.goals - scenario.starts
-    if scenario.dim == 2:
-        right = np.stack([delta[:, 1], -delta[:, 0]], axis=-1)
-    else:
-        right = np.cross(delta, np.array([0.0, 0.0, 1.0]))
-        vertical = np.linalg.norm(right, axis=-1) < 1e-9 * (1 + np.linalg.norm(delta, axis=-1))
-        right[vertical] = np.cross(delta[vertical], np.array([1.0, 0.0, 0.0]))
-    norm = np.linalg.norm(right, axis=-1, keepdims=True)
-    return np.where(norm > 0, right / np.where(norm > 0, norm, 1.0), 0.0)
-
-
 def roundabout_guess(scenario: Scenario, n_intervals: int, amplitude: float = 0.25,
                      seed: int = 0) -> CollocationWarmStart:
     """The "roundabout" initial guess: the cubic Hermite path of each drone, offset to its
@@ -296,14 +273,8 @@ def roundabout_guess(scenario: Scenario, n_intervals: int, amplitude: float = 0.
     """
     N, T, k = n_intervals, scenario.horizon, scenario.drag
     tau = np.linspace(0.0, 1.0, N + 1)
-    scale = amplitude * np.linalg.norm(scenario.goals - scenario.starts, axis=-1)
-    if seed:
-        scale = scale * np.random.default_rng(seed).uniform(0.5, 1.5, scale.shape)
-    offset = (scale[:, None] * _right_normals(scenario))[None]  # (1, M, dim)
-    t = tau[:, None, None]
-    w, v = _hermite(scenario, tau)
-    w = w + offset * np.sin(np.pi * t) ** 2
-    v = v + offset * np.pi / T * np.sin(2 * np.pi * t)
+    w, v = roundabout_paths(scenario.starts, scenario.goals, scenario.start_velocities,
+                            scenario.goal_velocities, T, tau, amplitude, seed)
     x = np.concatenate([w.reshape(N + 1, -1), v.reshape(N + 1, -1)], axis=1)
     # The control that reproduces the next node's velocity (drag included) to first order.
     dt = T / N

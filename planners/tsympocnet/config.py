@@ -30,7 +30,7 @@ __all__ = ["PRESETS", "TSympOCNetConfig", "default_preset", "load_config", "pres
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
 _DTYPES = ("float32", "float64")
-INITIAL_GUESSES = ("latent", "routes")
+INITIAL_GUESSES = ("latent", "routes", "roundabout")
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
@@ -88,7 +88,8 @@ class TSympOCNetConfig:
         initial_guess: "latent" (published: the network starts near the identity, so the
             plan starts on the latent straight lines) or "routes" (the network is first
             fitted to collision-free grid routes, :mod:`planners.tsympocnet.routes`;
-            2-D scenarios with a room only, no warm-up).
+            2-D scenarios with a room only, no warm-up) or "roundabout" (fitted to the
+            IPOPT baseline's roundabout guess, :mod:`planners.guesses`; no warm-up).
     """
 
     n_modules: int = 4
@@ -153,9 +154,10 @@ class TSympOCNetConfig:
         if self.initial_guess not in INITIAL_GUESSES:
             raise ValueError(f"`initial_guess` must be one of {list(INITIAL_GUESSES)}, "
                              f"got {self.initial_guess!r}")
-        if self.initial_guess == "routes" and self.warmup:
-            raise ValueError("`warmup=True` cannot be combined with `initial_guess='routes'` "
-                             "(the routes replace the warm-up's start); set one of them")
+        if self.initial_guess != "latent" and self.warmup:
+            raise ValueError(f"`warmup=True` cannot be combined with `initial_guess="
+                             f"{self.initial_guess!r}` (the guess replaces the warm-up's "
+                             f"start); set one of them")
         if self.penalty == "sum" and self.penalty_cutoff <= max(l for _, l in self.schedule()):
             raise ValueError(f"`penalty_cutoff` ({self.penalty_cutoff!r}) must exceed every "
                              f"stage's l (l0 = {self.l0!r}) for penalty 'sum'")

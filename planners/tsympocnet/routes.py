@@ -40,14 +40,16 @@ import optax
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from planners.guesses import roundabout_paths
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import solve_latent
 from planners.tsympocnet.loss import Model
 from tsymp_env.geometry import Geometry, obstacle_clearances, wall_clearances
 
-__all__ = ["best_routes", "fit_route_params", "grid_routes", "route_cost", "route_init_params",
-           "route_states", "smooth_route"]
+__all__ = ["best_routes", "fit_route_params", "grid_routes", "initial_params",
+           "roundabout_init_params", "route_cost", "route_init_params", "route_states",
+           "smooth_route"]
 
 
 def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
@@ -301,3 +303,31 @@ def route_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: 
     times = np.linspace(0.0, problem.horizon, 400)
     states = route_states(routes, times, problem.horizon)
     return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
+
+
+def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
+                           key: jax.Array, amplitude: float = 0.25, steps: int = 4000) -> Any:
+    """Parameters of `model` whose trajectory follows the roundabout guess.
+
+    :func:`planners.guesses.roundabout_paths` (the IPOPT baseline's guess): each drone's
+    Hermite path offset to its right by `amplitude` times its distance, sin^2-shaped in
+    time. For the room swap this puts the network in the rotating homotopy class
+    instead of the head-on jam of the straight lines.
+    """
+    m, d, half = problem.n_agents, problem.dim, problem.state_dim // 2
+    times = np.linspace(0.0, problem.horizon, 400)
+    w, v = roundabout_paths(*(np.asarray(a, np.float64).reshape(m, d) for a in (
+        problem.x0[:half], problem.xT[:half], problem.x0[half:], problem.xT[half:])),
+        problem.horizon, times / problem.horizon, amplitude)
+    states = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], axis=-1)
+    return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
+
+
+def initial_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
+                   key: jax.Array) -> Any:
+    """The starting parameters the config's ``initial_guess`` asks for (None: "latent")."""
+    if config.initial_guess == "routes":
+        return route_init_params(problem, config, model, key=key)
+    if config.initial_guess == "roundabout":
+        return roundabout_init_params(problem, config, model, key=key)
+    return None

@@ -39,7 +39,7 @@ from planners.tsympocnet.checkpoint import (
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import LatentTrajectory, solve_latent
 from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_times
-from planners.tsympocnet.routes import route_init_params
+from planners.tsympocnet.routes import initial_params
 
 __all__ = ["StageData", "TrainResult", "TrainState", "Trainer", "TrainingDivergedError",
            "train"]
@@ -261,9 +261,9 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
     ckpt = os.path.join(checkpoint_dir, CHECKPOINT_NAME) if checkpoint_dir else None
     main_model = model_fn(problem, config)
     resuming = bool(resume and ckpt and os.path.exists(ckpt))
-    if init_params is None and config.initial_guess == "routes" and not resuming:
-        init_params = route_init_params(problem, config, main_model,
-                                        key=jax.random.fold_in(key, 2_000))
+    if init_params is None and not resuming:
+        init_params = initial_params(problem, config, main_model,
+                                     key=jax.random.fold_in(key, 2_000))
     with_warmup = config.warmup and init_params is None
     tasks = _tasks(config, with_warmup)
     trainers: dict[str, Trainer] = {"main": Trainer(main_model, problem, config)}
