@@ -1,0 +1,99 @@
+"""The four-drone warm-up phase alone, per seed: is its first-order solution symmetric?
+
+Runs exactly the trainer's warm-up phase (:func:`planners.tsympocnet.train.train` with
+``warmup``: the same network initialisation ``fold_in(key, 1000)``, the same task keys
+``fold_in(key, task)``, the same (eps, l) stages, Adam then L-BFGS per stage) on the
+first-order problem w' = u of ``four_agents``, and reports per seed:
+
+- ``symmetry_error``, ``symmetric_rotating``: the benchmark's quarter-turn criterion
+  (``reproduce_paper.symmetry``) on the first-order trajectory;
+- ``velocity_symmetry_error``: max_i |u_{i+1}(0) - R u_i(0)|, the symmetry of the
+  boundary velocities the warm-up hands to the Newtonian problem (the benchmark's
+  ``warmup_velocity_symmetry_error`` also includes t = T);
+- ``cost``: trapezoid of 1/2 sum |u|^2 on 201 uniform times.
+
+Usage::
+
+    .venv/bin/python benchmarks/warmup_symmetry.py --seeds 0,1,2,3,4 --scale 0.05
+    .venv/bin/python benchmarks/warmup_symmetry.py --seeds 0,2 --config '{"penalty": "sum"}'
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from planners.problem import ControlProblem
+from planners.tsympocnet.config import preset
+from planners.tsympocnet.loss import tsympocnet_model
+from planners.tsympocnet.train import Trainer
+from tsymp_env.builtins import make_scenario
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from reproduce_paper import QUARTER_TURN, symmetry  # noqa: E402
+
+
+def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
+    """The warm-up phase of ``train`` for one seed, and its symmetry figures."""
+    start = time.perf_counter()
+    problem = ControlProblem.from_scenario(make_scenario("four_agents"), **cfg.problem_options())
+    half = problem.state_dim // 2
+    warm = ControlProblem(**{**problem.__dict__, "first_order": True,
+                             "x0": problem.x0[:half], "xT": problem.xT[:half]})
+    tr = Trainer(tsympocnet_model(warm, cfg), warm, cfg)
+    key = jax.random.PRNGKey(seed)
+    params = tr.model.init(jax.random.fold_in(key, 1000))
+    task = 0
+    for eps, l in cfg.schedule():
+        data = tr.stage_data(warm, eps, l)
+        for kind, steps in (("adam", cfg.warmup_adam_steps), ("lbfgs", cfg.lbfgs_steps)):
+            if not steps:
+                continue
+            state = tr.init_state(params, kind, jax.random.fold_in(key, task))
+            chunk, length = ((tr.adam_chunk, tr.adam_chunk_len) if kind == "adam"
+                             else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
+            while int(state.step) < steps:
+                n = jnp.asarray(min(length, steps - int(state.step)), jnp.int32)
+                state = chunk(state, data, n)
+            params = state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
+            task += 1
+    t = jnp.linspace(0.0, warm.horizon, 201)
+    x, p, _, _ = tr.model.trajectory(params, data.latent, t)
+    w, u = np.asarray(x, np.float64).reshape(-1, 4, 2), np.asarray(p, np.float64).reshape(-1, 4, 2)
+    u0 = u[0]
+    return {"seed": seed, **symmetry(w, u),
+            "velocity_symmetry_error": float(np.max(np.linalg.norm(
+                np.roll(u0, -1, axis=0) - u0 @ QUARTER_TURN.T, axis=-1))),
+            "cost": float(np.trapezoid(0.5 * np.sum(u**2, axis=(1, 2)), np.asarray(t))),
+            "u0": u0.tolist(), "runtime_s": time.perf_counter() - start}
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", default="0,1,2,3,4")
+    parser.add_argument("--scale", type=float, default=0.05,
+                        help="step scale of the published-four_agents preset")
+    parser.add_argument("--config", default="{}", help="JSON of config fields to change")
+    args = parser.parse_args(argv)
+    cfg = preset("published-four_agents").scaled(args.scale).replace(**json.loads(args.config))
+    rows = []
+    for seed in (int(s) for s in args.seeds.split(",")):
+        row = warmup_only(seed, cfg)
+        rows.append(row)
+        print(f"seed {seed}: warm-up symmetry error {row['symmetry_error']:.3f}  symmetric "
+              f"rotating {row['symmetric_rotating']}  velocity symmetry error "
+              f"{row['velocity_symmetry_error']:.3f}  cost {row['cost']:.4f}  "
+              f"{row['runtime_s']:.0f} s", flush=True)
+    return rows
+
+
+if __name__ == "__main__":
+    main()
