@@ -168,3 +168,38 @@ def test_benchmark_warmup_symmetry_and_row_merge(tmp_path) -> None:
     with open(out, encoding="utf-8") as f:
         saved = json.load(f)
     assert saved["room_swap"] == {"kept": 1} and saved["commands"]["four"]["command"] == "a ; b"
+
+
+@pytest.mark.parametrize("share, matches", [(0.25, True), (1.0, False)])
+def test_max_penalty_four_way_tie_gives_each_drone_a_quarter(share: float, matches: bool) -> None:
+    """Why eps/4: at a rotated state the four drones tie in the published max penalty and
+    its gradient splits equally, so the four-drone field is the single drone's at eps/4."""
+    import jax
+    import jax.numpy as jnp
+
+    from planners.problem import ControlProblem
+
+    four = make_scenario("four_agents")
+    r = quarter_turn_of(four)
+    with jax.enable_x64(True):
+        p4 = ControlProblem.from_scenario(four)
+        p1 = ControlProblem.from_scenario(single_agent_scenario(four))
+        w, v = np.array([0.15, 0.16]), np.array([0.1, -0.05])  # 0.019 from the circle
+        pw, pv = np.array([0.3, -0.2]), np.array([0.05, 0.02])
+        x1, q1 = np.concatenate([w, v]), np.concatenate([pw, pv])
+        rot = [np.linalg.matrix_power(r, i) for i in range(4)]
+        x4 = np.concatenate([np.concatenate([m @ w for m in rot]),
+                             np.concatenate([m @ v for m in rot])])
+        q4 = np.concatenate([np.concatenate([m @ pw for m in rot]),
+                             np.concatenate([m @ pv for m in rot])])
+        eps, l = 4e-4, 4e-4
+        dx4, dp4 = (np.asarray(a) for a in p4.hamiltonian_vector_field(
+            jnp.asarray(x4), jnp.asarray(q4), eps, l))
+        dx1, dp1 = (np.asarray(a) for a in p1.hamiltonian_vector_field(
+            jnp.asarray(x1), jnp.asarray(q1), eps * share, l))
+    want_p = np.concatenate([np.concatenate([m @ dp1[:2] for m in rot]),
+                             np.concatenate([m @ dp1[2:] for m in rot])])
+    want_x = np.concatenate([np.concatenate([m @ dx1[:2] for m in rot]),
+                             np.concatenate([m @ dx1[2:] for m in rot])])
+    np.testing.assert_allclose(dx4, want_x, atol=1e-14)
+    assert np.allclose(dp4, want_p, atol=1e-12) == matches
