@@ -21,6 +21,7 @@ from planners.pinn import pinn_model
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan, validate_plan
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.config import default_preset
 from planners.tsympocnet.config import preset as get_preset
 from planners.tsympocnet.loss import hamiltonian_residuals, tsympocnet_model, uniform_times
 from planners.tsympocnet.train import TrainResult, train
@@ -125,7 +126,9 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
         method: "tsympocnet" or "pinn".
         config: Hyper-parameters; overrides `preset`.
         preset: A preset name (see :data:`planners.tsympocnet.config.PRESETS`); default
-            "fast".
+            :func:`planners.tsympocnet.config.default_preset` of the scenario (what
+            ``tsymp plan`` uses: "fast", "fast-maze" for the maze, "fast-large" for 64
+            drones or more).
         seed: PRNG seed of the initialisation and the time samples.
         margin: Safety margin >= 0 added to the drones' radius in the constraints.
         init_params: Parameters of an earlier solve of a scenario with as many drones
@@ -152,6 +155,8 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
         raise ValueError("`resume=True` needs a `checkpoint_dir`")
     if not isinstance(scenario, Scenario):
         scenario = make_scenario(scenario)
+    if config is None and preset is None:
+        preset = default_preset(scenario.name, scenario.n_agents)
     cfg = resolve_config(config, preset)
     problem = ControlProblem.from_scenario(scenario, margin=margin, **cfg.problem_options())
     with _precision(cfg):
@@ -164,7 +169,7 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
     eps, l = cfg.schedule()[-1]
     meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
             "scenario": scenario.to_dict(), "planner": method, "config": cfg.to_dict(),
-            "preset": None if config is not None else (preset or DEFAULT_PRESET),
+            "preset": None if config is not None else preset,
             "metrics": metrics, "margin": float(margin), "eps": eps, "l": l,
             "seed": int(seed), "warmup_velocities": result.warmup_velocities}
     plan = validate_plan(Plan(times, pos, vel, ctrl, cost, meta), "plan_scenario")

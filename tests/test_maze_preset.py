@@ -30,6 +30,17 @@ def test_default_preset_is_fast_maze_only_for_the_maze(name, expected):
     assert expected in PRESETS
 
 
+@pytest.mark.parametrize("name, n_agents, expected", [
+    ("room_swap_32", 32, "fast"), ("room_swap_64", 64, "fast-large"),
+    ("room_swap_128", 128, "fast-large"), ("swarm3d", 100, "fast-large"),
+    ("maze", 4, "fast-maze"), ("custom", 63, "fast")])
+def test_default_preset_by_size(name, n_agents, expected):
+    assert default_preset(name, n_agents) == expected
+    assert build_config(_args(), name, n_agents) == (preset(expected), expected)
+    assert preset("fast-large").initial_guess == "roundabout"
+    assert preset("fast-large").penalty == "sum"
+
+
 def test_fast_is_still_the_library_default():
     assert DEFAULT_PRESET == "fast" and default_preset("room_swap") == DEFAULT_PRESET
     assert preset("fast").initial_guess == "latent"

@@ -9,7 +9,13 @@ from typing import Any
 
 from planners.plan import save_plan
 from planners.solve import DEFAULT_PRESET, METHODS, PlanResult, plan_scenario
-from planners.tsympocnet.config import PRESETS, default_preset, load_config, preset
+from planners.tsympocnet.config import (
+    LARGE_SWARM,
+    PRESETS,
+    default_preset,
+    load_config,
+    preset,
+)
 from tsymp_env.builtins import make_scenario
 
 __all__ = ["add_plan_arguments", "enable_compile_cache", "register", "run", "write_outputs"]
@@ -36,7 +42,9 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help=f"named hyper-parameters (default {DEFAULT_PRESET!r}; "
-                             f"{default_preset('maze')!r} for the maze)")
+                             f"{default_preset('maze')!r} for the maze, "
+                             f"{default_preset('room_swap', LARGE_SWARM)!r} for "
+                             f"{LARGE_SWARM} drones or more)")
     parser.add_argument("--config", metavar="FILE", default=None,
                         help="JSON or TOML file of config fields (on top of --preset)")
     parser.add_argument("--steps-scale", type=float, default=None, metavar="F",
@@ -67,16 +75,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def build_config(args: argparse.Namespace,
-                 scenario_name: str | None = None) -> tuple[Any, str | None]:
+def build_config(args: argparse.Namespace, scenario_name: str | None = None,
+                 n_agents: int | None = None) -> tuple[Any, str | None]:
     """(config, preset name) from --preset, --config and --steps-scale.
 
-    Without --preset and --config the preset is ``default_preset(scenario_name)``.
+    Without --preset and --config the preset is ``default_preset(scenario_name, n_agents)``.
     """
     if args.preset or args.config or scenario_name is None:
         name = args.preset or DEFAULT_PRESET
     else:
-        name = default_preset(scenario_name)
+        name = default_preset(scenario_name, n_agents)
     config = preset(name)
     if args.config:
         config = load_config(args.config, base=config)
@@ -114,7 +122,7 @@ def print_metrics(metrics: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     enable_compile_cache()
     scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
-    config, name = build_config(args, scenario.name)
+    config, name = build_config(args, scenario.name, scenario.n_agents)
     result = plan_scenario(scenario, method=args.method, config=config, seed=args.seed,
                            margin=args.margin, progress=not args.no_progress,
                            checkpoint_dir=args.out if (args.checkpoint or args.resume) else None,

@@ -12,6 +12,9 @@ Presets (:func:`preset`):
   2-D except ``four_agents``, where the paper used it; the 3-D swarm used it).
 - ``fast``: the default of ``tsymp plan``, tuned on this machine for room_swap
   (see ``docs/planner.md`` for the measured numbers).
+- ``fast-maze``: the maze's default (a route initial guess, :mod:`planners.tsympocnet.routes`).
+- ``fast-large``: the default from :data:`LARGE_SWARM` drones (roundabout initial guess,
+  the cut-off "sum" penalty); :func:`default_preset` picks among the three.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ from typing import Any
 
 from planners.problem import PENALTIES
 
-__all__ = ["PRESETS", "TSympOCNetConfig", "default_preset", "load_config", "preset",
-           "preset_for_scenario"]
+__all__ = ["LARGE_SWARM", "PRESETS", "TSympOCNetConfig", "default_preset", "load_config",
+           "preset", "preset_for_scenario"]
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
 _DTYPES = ("float32", "float64")
@@ -286,7 +289,15 @@ PRESETS: dict[str, TSympOCNetConfig] = {
     "fast-maze": _PUBLISHED_ROOM.replace(
         hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
         n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
+    # Many drones (default from LARGE_SWARM drones): the network first fitted to the
+    # roundabout guess, the cut-off barrier summed over constraints, eps kept at 1e-4.
+    "fast-large": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=1.0,
+        lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
+        initial_guess="roundabout"),
 }
+
+LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
 
 
 def preset(name: str) -> TSympOCNetConfig:
@@ -304,10 +315,17 @@ def preset_for_scenario(scenario_name: str) -> str | None:
     return None
 
 
-def default_preset(scenario_name: str) -> str:
-    """The preset ``tsymp plan`` uses without --preset/--config: "fast-maze" for the maze.
+def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
+    """The preset ``tsymp plan`` (and ``plan_scenario``) uses without a preset or config.
 
-    Every other scenario gets "fast" (``planners.solve.DEFAULT_PRESET``). The maze gets
-    its own because from the straight-line start its paths end up through the walls.
+    "fast-maze" for the maze (from the straight-line start its paths end up through the
+    walls), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
+    the room swap jams head-on in the middle and the published max penalty pushes one
+    pair per time sample), "fast" for everything else (``planners.solve.DEFAULT_PRESET``).
+    The measurements behind each are in ``docs/planner.md``.
     """
-    return "fast-maze" if preset_for_scenario(scenario_name) == "published-maze" else "fast"
+    if preset_for_scenario(scenario_name) == "published-maze":
+        return "fast-maze"
+    if n_agents is not None and n_agents >= LARGE_SWARM:
+        return "fast-large"
+    return "fast"
