@@ -85,7 +85,8 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
         save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
                             max_frames=60, size=320)
     m = plan.meta["metrics"]
-    return {"method": method, "scenario": scenario_name, "seed": seed, "preset": preset,
+    return {"method": method, "scenario": scenario_name, "seed": seed,
+            "preset": plan.meta.get("preset", preset),
             "n_agents": scenario.n_agents, "cost": m["cost"], "cost_true": m["cost_true"],
             "bound": straight_line_bound(scenario),
             "min_pair_clearance": m.get("min_pair_clearance"),
@@ -128,7 +129,7 @@ def _fmt(value: Any, spec: str) -> str:
 
 def format_table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of `rows`."""
-    head = ("| scenario | method | seed | cost | cost_true | cost_true / bound | D | "
+    head = ("| scenario | method (preset) | seed | cost | cost_true | cost_true / bound | D | "
             "min obstacle / wall | runtime (s) | steps | status |")
     lines = [head, "|" + "---|" * 11]
     order = {name: i for i, name in enumerate(SCENARIOS)}
@@ -139,8 +140,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             and r.get("bound") else None
         obst = r.get("min_obstacle_clearance")
         wall = r.get("min_wall_clearance")
+        method = f"{r['method']} ({r['preset']})" if r.get("preset") else r["method"]
         lines.append(
-            f"| {r['scenario']} | {r['method']} | {r['seed']} | {_fmt(r.get('cost'), '.4f')} | "
+            f"| {r['scenario']} | {method} | {r['seed']} | {_fmt(r.get('cost'), '.4f')} | "
             f"{_fmt(r.get('cost_true'), '.4f')} | {_fmt(ratio, '.3f')} | "
             f"{_fmt(r.get('min_pair_clearance'), '.2e')} | {_fmt(obst, '.2e')} / "
             f"{_fmt(wall, '.2e')} | {_fmt(r.get('runtime_s'), '.1f')} | "

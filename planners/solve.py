@@ -20,8 +20,7 @@ import numpy as np
 from planners.pinn import pinn_model
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan, validate_plan
 from planners.problem import ControlProblem
-from planners.tsympocnet.config import TSympOCNetConfig
-from planners.tsympocnet.config import default_preset
+from planners.tsympocnet.config import TSympOCNetConfig, default_preset
 from planners.tsympocnet.config import preset as get_preset
 from planners.tsympocnet.loss import hamiltonian_residuals, tsympocnet_model, uniform_times
 from planners.tsympocnet.train import TrainResult, train
