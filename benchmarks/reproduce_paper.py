@@ -51,7 +51,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.rotated_validation import validate_by_rotation
+from planners.rotated_validation import quarter_turn, validate_by_rotation
 from planners.shooting import validate_by_shooting
 from planners.solve import plan_scenario
 from planners.tsympocnet.config import TSympOCNetConfig, preset
@@ -65,7 +65,7 @@ PUBLISHED = {  # ORIGINAL_CODE.md section 7: (runtime s, L, D) mean and std
 }
 LOWER_BOUND = {8: 0.072, 16: 0.132}  # straight rest-to-rest cubics, collisions ignored
 GAP_TARGET = 1e-2
-QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])  # (x, y) -> (y, -x), clockwise
+QUARTER_TURN = quarter_turn(-1)  # (x, y) -> (y, -x), clockwise
 
 
 def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
@@ -160,8 +160,13 @@ def warmup_symmetry(plan: Any) -> float | None:
     warm = plan.meta.get("warmup_velocities")
     if not warm:
         return None
-    v = np.asarray(warm, np.float64).reshape(2, 4, 2)  # (t = 0, T), drones, xy
-    return float(np.max(np.linalg.norm(np.roll(v, -1, axis=1) - v @ QUARTER_TURN.T, axis=-1)))
+    return velocity_symmetry_error(np.reshape(warm, (2, 4, 2)))  # (t = 0, T), drones, xy
+
+
+def velocity_symmetry_error(v: Any) -> float:
+    """max_i |v_{i+1} - R v_i| over four drones' vectors `v`, shape (..., 4, 2)."""
+    v = np.asarray(v, np.float64)
+    return float(np.max(np.linalg.norm(np.roll(v, -1, axis=-2) - v @ QUARTER_TURN.T, axis=-1)))
 
 
 def rotated_check(plan: Any, eps_scale: float) -> dict[str, Any]:

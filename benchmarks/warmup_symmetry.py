@@ -34,20 +34,18 @@ import numpy as np
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import preset
 from planners.tsympocnet.loss import tsympocnet_model
-from planners.tsympocnet.train import Trainer
+from planners.tsympocnet.train import Trainer, warmup_problem
 from tsymp_env.builtins import make_scenario
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reproduce_paper import QUARTER_TURN, symmetry  # noqa: E402
+from reproduce_paper import symmetry, velocity_symmetry_error  # noqa: E402
 
 
 def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
     """The warm-up phase of ``train`` for one seed, and its symmetry figures."""
     start = time.perf_counter()
     problem = ControlProblem.from_scenario(make_scenario("four_agents"), **cfg.problem_options())
-    half = problem.state_dim // 2
-    warm = ControlProblem(**{**problem.__dict__, "first_order": True,
-                             "x0": problem.x0[:half], "xT": problem.xT[:half]})
+    warm = warmup_problem(problem)
     tr = Trainer(tsympocnet_model(warm, cfg), warm, cfg)
     key = jax.random.PRNGKey(seed)
     params = tr.model.init(jax.random.fold_in(key, 1000))
@@ -70,8 +68,7 @@ def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
     w, u = np.asarray(x, np.float64).reshape(-1, 4, 2), np.asarray(p, np.float64).reshape(-1, 4, 2)
     u0 = u[0]
     return {"seed": seed, **symmetry(w, u),
-            "velocity_symmetry_error": float(np.max(np.linalg.norm(
-                np.roll(u0, -1, axis=0) - u0 @ QUARTER_TURN.T, axis=-1))),
+            "velocity_symmetry_error": velocity_symmetry_error(u0),
             "cost": float(np.trapezoid(0.5 * np.sum(u**2, axis=(1, 2)), np.asarray(t))),
             "u0": u0.tolist(), "runtime_s": time.perf_counter() - start}
 

@@ -42,7 +42,7 @@ from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_
 from planners.tsympocnet.routes import initial_params
 
 __all__ = ["StageData", "TrainResult", "TrainState", "Trainer", "TrainingDivergedError",
-           "train"]
+           "train", "warmup_problem"]
 
 
 class TrainingDivergedError(RuntimeError):
@@ -269,9 +269,7 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
     trainers: dict[str, Trainer] = {"main": Trainer(main_model, problem, config)}
     warm_problem = None
     if with_warmup:
-        warm_problem = ControlProblem(**{**problem.__dict__, "first_order": True,
-                                         "x0": problem.x0[: problem.state_dim // 2],
-                                         "xT": problem.xT[: problem.state_dim // 2]})
+        warm_problem = warmup_problem(problem)
         trainers["warmup"] = Trainer(model_fn(warm_problem, config), warm_problem, config)
     if init_params is not None:
         _check_like(init_params, trainers["main"].model.init, "init_params")
@@ -361,6 +359,13 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
     return TrainResult(params=params, model=main.model, problem=problem, data=data,
                        history=history, iterations=iterations,
                        runtime_s=time.perf_counter() - start, warmup_velocities=warm)
+
+
+def warmup_problem(problem: ControlProblem) -> ControlProblem:
+    """The first-order warm-up problem w' = u of a second-order `problem` (positions only)."""
+    half = problem.state_dim // 2
+    return ControlProblem(**{**problem.__dict__, "first_order": True,
+                             "x0": problem.x0[:half], "xT": problem.xT[:half]})
 
 
 def _check_like(params: Any, init: Callable[[jax.Array], Any], name: str) -> None:
