@@ -53,14 +53,15 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int 
         return CollocationPlanner(n_intervals=n_intervals, margin=plan.margin,
                                   time_limit=time_limit), plan
     from planners.solve import TSympOCNetPlanner
-    from planners.tsympocnet.config import TSympOCNetConfig, preset
+    from planners.tsympocnet.config import TSympOCNetConfig, default_preset, preset
 
     if not (isinstance(steps, int) and steps >= 1):
         raise ValueError(f"`steps` must be an int >= 1, got {steps!r}")
     meta = plan.meta
     base = (TSympOCNetConfig.from_dict(meta["config"], source="plan meta config")
             if meta.get("planner") == "tsympocnet" and isinstance(meta.get("config"), dict)
-            and meta["config"] else preset("fast"))
+            and meta["config"] else
+            preset(default_preset(plan.scenario.name, plan.scenario.n_agents)))
     eps, l = (float(meta.get("eps", base.schedule()[-1][0])),
               float(meta.get("l", base.schedule()[-1][1])))
     config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,

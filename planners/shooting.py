@@ -509,10 +509,10 @@ def validate_by_shooting(plan: Plan, *, eps: float | None = None, l: float | Non
     eps_v, l_v = plan_penalty_parameters(plan, eps, l)
     margin_v = plan.margin if margin is None else margin
     scenario = plan.scenario
-    config = plan.meta.get("config") or {}  # the planner's penalty (older plans: "max")
-    problem = ControlProblem.from_scenario(scenario, margin=margin_v,
-                                           penalty_kind=config.get("penalty", "max"),
-                                           cutoff=config.get("penalty_cutoff", 0.1))
+    config = plan.meta.get("config") or {}  # the planner's penalty (else the published max)
+    penalty = {name: config[key] for key, name in (("penalty", "penalty_kind"),
+                                                   ("penalty_cutoff", "cutoff")) if key in config}
+    problem = ControlProblem.from_scenario(scenario, margin=margin_v, **penalty)
     m, d = scenario.n_agents, scenario.dim
     plan_p = plan_costates_flat(plan.costates)
     plan_x = np.concatenate([plan.positions.reshape(len(plan.times), -1),

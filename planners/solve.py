@@ -179,7 +179,8 @@ class TSympOCNetPlanner:
     """The planner protocol of re-planning policies: ``plan(scenario, warm_start)``.
 
     Args:
-        config: Hyper-parameters (default: the "fast" preset).
+        config: Hyper-parameters (default: each scenario's default preset, as
+            :func:`plan_scenario` picks it).
         method: "tsympocnet" or "pinn".
         seed: PRNG seed.
         margin: Safety margin added to the drones' radius.
@@ -191,7 +192,7 @@ class TSympOCNetPlanner:
             raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
         if not margin >= 0:
             raise ValueError(f"`margin` must be >= 0, got {margin!r}")
-        self.config = resolve_config(config)
+        self.config = None if config is None else resolve_config(config)
         self.method, self.seed, self.margin = method, int(seed), float(margin)
 
     def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:

@@ -333,6 +333,21 @@ def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
         make_replanner("tsympocnet", plan, steps=0)
 
 
+def test_tsympocnet_replanner_of_a_foreign_plan_starts_from_the_scenario_default():
+    from planners.replan import make_replanner
+    from planners.tsympocnet.config import default_preset, preset
+    from tsymp_env.builtins import make_scenario
+
+    for n_agents in (8, 64):
+        scenario = make_scenario("room_swap", n_agents=n_agents)
+        plan = cubic_plan(scenario, 101)  # planner "cubic": no network config to reuse
+        planner, _ = make_replanner("tsympocnet", plan, steps=40)
+        expected = preset(default_preset(scenario.name, n_agents))
+        assert planner.config.penalty == expected.penalty
+        assert planner.config.initial_guess == expected.initial_guess
+    assert planner.config.penalty == "sum"  # 64 drones: fast-large
+
+
 @pytest.mark.slow
 def test_replanning_with_tsympocnet_end_to_end():
     from planners.replan import make_replanner
