@@ -10,8 +10,11 @@ Experiments (``ORIGINAL_CODE.md`` sections 4-7):
   symmetric rotating solution, the symmetry of the warm-up's boundary velocities, and
   two shooting gaps: the paper's validation (one drone shot round the circle without
   the pair constraints, rotated by 90, 180, 270 degrees:
-  :mod:`planners.rotated_validation`, with the final eps and with eps/4, the share of
-  the published max penalty in a four-way tie) and the full 32-dimensional attempt.
+  :mod:`planners.rotated_validation`, with the final eps and, for the published max
+  penalty, also with eps/4, its share in a four-way tie) and the full 32-dimensional
+  attempt. ``--four-config JSON`` merges config fields over the four-agent preset
+  (e.g. ``{"penalty": "sum", "penalty_cutoff": 0.1}``); such rows go under their own
+  results key (``--four-key``), so the published-config rows stay as they are.
 - ``room``: room swap with M = 8 and 16, 10 seeds each, TSympOCNet and PINN:
   mean and standard deviation of cost, D and runtime, beside the published table.
 
@@ -34,6 +37,9 @@ Usage::
 
     .venv/bin/python benchmarks/reproduce_paper.py --quick
     .venv/bin/python benchmarks/reproduce_paper.py --parts room --seeds 10
+    .venv/bin/python benchmarks/reproduce_paper.py --parts four --four-seeds 1 --seed-start 0 \
+        --scale 0.05 --four-config '{"penalty": "sum", "penalty_cutoff": 0.1}' \
+        --four-key four_agents_sum
 
 Writes ``benchmarks/results/reproduce_paper.json`` (``--out``) and prints the table.
 Runtimes come from this machine (2 shared CPU cores), not the paper's H100.
@@ -78,6 +84,42 @@ def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
     """
     cfg = preset(f"published-{name}")
     return cfg if args.preset == "published" else cfg.scaled(args.scale)
+
+
+def four_config(args: argparse.Namespace) -> TSympOCNetConfig:
+    """The four-agent preset (:func:`circle_config`) with ``--four-config`` fields over it.
+
+    The overrides apply after the step scaling, so step counts given there are literal.
+    """
+    cfg = circle_config("four_agents", args)
+    if not args.four_config:
+        return cfg
+    return TSympOCNetConfig.from_dict(args.four_config, source="--four-config", base=cfg)
+
+
+def rotated_eps_scales(cfg: TSympOCNetConfig) -> dict[float, str]:
+    """The eps factors of the rotated validation for `cfg`'s penalty, each with its meaning.
+
+    "max": the paper's literal eps, and eps/4, the exact one for a symmetric plan (the
+    four drones tie in the max and share its force; see
+    :mod:`planners.rotated_validation`). "sum": every drone feels its own constraints
+    at the full eps, so while the pairs stay beyond the cut-off the four-drone problem
+    separates and eps (not eps/4) is exact; eps/4 would be the wrong problem.
+    """
+    if cfg.penalty == "max":
+        return {1.0: "paper's recipe (final eps); not exact under the max penalty's tie",
+                0.25: "exact for a symmetric plan under the max penalty (four-way tie)"}
+    if cfg.penalty == "sum":
+        return {1.0: "exact under the sum penalty while every pair is beyond the cut-off"}
+    raise ValueError(f"no rotated validation rule for penalty {cfg.penalty!r}")
+
+
+def min_pair_constraint(plan: Any) -> float:
+    """min over the plan's times of the pair constraints h (radius inflated by the margin)."""
+    radius = plan.scenario.radius + plan.margin
+    w = np.asarray(plan.positions, np.float64)
+    i, j = np.triu_indices(w.shape[1], 1)
+    return float(np.min(np.linalg.norm(w[:, i] - w[:, j], axis=-1) - 2.0 * radius))
 
 
 def room_config(method: str, args: argparse.Namespace) -> TSympOCNetConfig:
@@ -169,10 +211,10 @@ def velocity_symmetry_error(v: Any) -> float:
     return float(np.max(np.linalg.norm(np.roll(v, -1, axis=-2) - v @ QUARTER_TURN.T, axis=-1)))
 
 
-def rotated_check(plan: Any, eps_scale: float) -> dict[str, Any]:
+def rotated_check(plan: Any, eps_scale: float, meaning: str = "") -> dict[str, Any]:
     """The paper's validation: one drone shot (circle, no pairs), rotated, against the plan."""
     rep = validate_by_rotation(plan, eps_scale=eps_scale)
-    return {"converged": rep.converged, "max_position_gap": rep.max_position_gap,
+    return {"eps_scale": eps_scale, "eps_meaning": meaning, "converged": rep.converged, "max_position_gap": rep.max_position_gap,
             "agent_gaps": rep.agent_gaps.tolist(), "plan_asymmetry": rep.plan_asymmetry,
             "segments": rep.segments, "residual_norm": rep.residual_norm,
             "initial_residual_norm": rep.initial_residual_norm, "iterations": rep.iterations,
@@ -183,7 +225,9 @@ def rotated_check(plan: Any, eps_scale: float) -> dict[str, Any]:
 
 def part_four(args: argparse.Namespace, log: Any,
               on_row: Any = None) -> list[dict[str, Any]]:
-    cfg = circle_config("four_agents", args)
+    cfg = four_config(args)
+    scales = rotated_eps_scales(cfg)
+    exact = 0.25 if cfg.penalty == "max" else 1.0
     scenario = make_scenario("four_agents")
     rows = []
     for seed in range(args.seed_start, args.seed_start + args.four_seeds):
@@ -191,20 +235,30 @@ def part_four(args: argparse.Namespace, log: Any,
         row = {"seed": seed, "warmup": cfg.warmup, **metrics_row(plan, wall),
                **symmetry(plan.positions, plan.velocities),
                "warmup_velocity_symmetry_error": warmup_symmetry(plan)}
-        row["rotated_shooting"] = {f"eps_x{s:g}": rotated_check(plan, s) for s in (1.0, 0.25)}
+        row["penalty"] = cfg.penalty
+        row["min_pair_constraint"] = min_pair_constraint(plan)
+        if cfg.penalty == "sum":
+            row["penalty_cutoff"] = cfg.penalty_cutoff
+            row["pairs_beyond_cutoff"] = bool(row["min_pair_constraint"] > cfg.penalty_cutoff)
+        row["rotated_shooting"] = {f"eps_x{s:g}": rotated_check(plan, s, m)
+                                   for s, m in scales.items()}
+        row["rotated_exact_key"] = f"eps_x{exact:g}"
         row["shooting"] = shooting_check(plan) if args.shoot_four else None
-        row.update(command=args.command, config=cfg.to_dict(), load_after=_uptime())
+        row.update(command=args.command, config=cfg.to_dict(),
+                   config_overrides=args.four_config or None, load_after=_uptime())
         rows.append(row)
         if on_row is not None:
             on_row(rows)
         gap = "-" if row["shooting"] is None else f"{row['shooting']['max_position_gap']:.2e}"
-        rot = row["rotated_shooting"]
-        log(f"four seed={seed}: cost {row['cost']:.5f}  symmetry error "
+        rot = ", ".join(f"{r['max_position_gap']:.2e} (eps x {r['eps_scale']:g}"
+                        f"{', exact' if key == row['rotated_exact_key'] else ''})"
+                        for key, r in row["rotated_shooting"].items())
+        warm = row["warmup_velocity_symmetry_error"]
+        log(f"four seed={seed} penalty={cfg.penalty}: cost {row['cost']:.5f}  symmetry error "
             f"{row['symmetry_error']:.4f}  symmetric rotating {row['symmetric_rotating']}  "
-            f"warm-up velocity symmetry error {row['warmup_velocity_symmetry_error']:.3f}  "
-            f"rotated gap {rot['eps_x1']['max_position_gap']:.2e} (eps), "
-            f"{rot['eps_x0.25']['max_position_gap']:.2e} (eps/4)  "
-            f"D {row['min_pair_clearance']:.4f}  shooting gap {gap}  {wall:.0f} s")
+            f"warm-up velocity symmetry error {'-' if warm is None else f'{warm:.3f}'}  "
+            f"rotated gap {rot}  D {row['min_pair_clearance']:.4f}  min pair h "
+            f"{row['min_pair_constraint']:.4f}  shooting gap {gap}  {wall:.0f} s")
     return rows
 
 
@@ -321,6 +375,11 @@ def _uptime() -> str | None:
         return None
 
 
+def commands_key(part: str, args: argparse.Namespace) -> str:
+    """The key of `part` under the results' "commands" (four-agent rows under their own key)."""
+    return args.four_key if part == "four" and args.four_key != "four_agents" else part
+
+
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="2 seeds per cell")
@@ -338,6 +397,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--drags", default="0,1,2", help="drag values of the single-agent runs")
     parser.add_argument("--no-shoot-four", dest="shoot_four", action="store_false",
                         help="skip the 32-dimensional shooting check of the four-agent runs")
+    parser.add_argument("--four-config", default=None, metavar="JSON",
+                        help="config fields (a JSON object) over the four-agent preset, "
+                             "e.g. '{\"penalty\": \"sum\", \"penalty_cutoff\": 0.1}'")
+    parser.add_argument("--four-key", default=None,
+                        help="results key of the four-agent rows (default four_agents; "
+                             "required with --four-config)")
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results",
                                                       "reproduce_paper.json"))
     args = parser.parse_args(argv)
@@ -351,6 +416,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if not (args.scale > 0 and args.room_scale > 0):
         parser.error(f"--scale and --room-scale must be > 0, got {args.scale}, "
                      f"{args.room_scale}")
+    if args.four_config is not None:
+        try:
+            args.four_config = json.loads(args.four_config)
+        except json.JSONDecodeError as e:
+            parser.error(f"--four-config must be a JSON object, got {args.four_config!r} ({e})")
+        if not isinstance(args.four_config, dict):
+            parser.error(f"--four-config must be a JSON object, got {args.four_config!r}")
+        if args.four_key in (None, "four_agents"):
+            parser.error("--four-config needs --four-key other than 'four_agents' (the "
+                         "published-config rows), e.g. --four-key four_agents_sum")
+    args.four_key = args.four_key or "four_agents"
+    if args.four_key in ("commands", "machine", "gap_target", "room_swap") \
+            or args.four_key.startswith("single_obstacle"):
+        parser.error(f"--four-key must not name another part's key, got {args.four_key!r}")
     args.seeds = args.seeds or (2 if args.quick else 10)
     args.four_seeds = args.four_seeds or (2 if args.quick else 5)
     return args
@@ -374,7 +453,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results.update(machine=f"{platform.machine()}, {os.cpu_count()} CPUs (shared)",
                    gap_target=GAP_TARGET)
     for part in args.parts:
-        results["commands"][part] = {"command": command, "preset": args.preset,
+        results["commands"][commands_key(part, args)] = {"command": command, "preset": args.preset,
                                      "scale": args.scale, "room_scale": args.room_scale}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
 
@@ -387,14 +466,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         merge_results(args.out, {"single_obstacle": rows}, "single", rows)
     if "four" in args.parts:
         def save_four(new: list[dict[str, Any]]) -> None:
-            rows = merge_rows(args.out, "four_agents", new, "seed")
-            merge_results(args.out, {"four_agents": {
+            rows = merge_rows(args.out, args.four_key, new, "seed")
+            keys = sorted({k for r in rows for k in (r.get("rotated_shooting") or {})},
+                          key=lambda k: -float(k[len("eps_x"):]))
+            merge_results(args.out, {args.four_key: {
                 "runs": rows, "symmetric_rotating": sum(r["symmetric_rotating"] for r in rows),
                 "of": len(rows),
                 "rotated_shooting_agrees": {key: sum(bool((r.get("rotated_shooting") or {})
                                                           .get(key, {}).get("agrees"))
                                                      for r in rows)
-                                            for key in ("eps_x1", "eps_x0.25")}}}, "four", rows)
+                                            for key in keys}}}, commands_key("four", args), rows)
 
         part_four(args, log, save_four)
     if {"single", "four"} & set(args.parts):
