@@ -214,7 +214,8 @@ def velocity_symmetry_error(v: Any) -> float:
 def rotated_check(plan: Any, eps_scale: float, meaning: str = "") -> dict[str, Any]:
     """The paper's validation: one drone shot (circle, no pairs), rotated, against the plan."""
     rep = validate_by_rotation(plan, eps_scale=eps_scale)
-    return {"eps_scale": eps_scale, "eps_meaning": meaning, "converged": rep.converged, "max_position_gap": rep.max_position_gap,
+    return {"eps_scale": eps_scale, "eps_meaning": meaning, "converged": rep.converged,
+            "max_position_gap": rep.max_position_gap,
             "agent_gaps": rep.agent_gaps.tolist(), "plan_asymmetry": rep.plan_asymmetry,
             "segments": rep.segments, "residual_norm": rep.residual_norm,
             "initial_residual_norm": rep.initial_residual_norm, "iterations": rep.iterations,
