@@ -259,7 +259,10 @@ def part_four(args: argparse.Namespace, log: Any,
             f"{row['symmetry_error']:.4f}  symmetric rotating {row['symmetric_rotating']}  "
             f"warm-up velocity symmetry error {'-' if warm is None else f'{warm:.3f}'}  "
             f"rotated gap {rot}  D {row['min_pair_clearance']:.4f}  min pair h "
-            f"{row['min_pair_constraint']:.4f}  shooting gap {gap}  {wall:.0f} s")
+            f"{row['min_pair_constraint']:.4f}"
+            + (f" (beyond the cut-off {cfg.penalty_cutoff:g}: {row['pairs_beyond_cutoff']})"
+               if cfg.penalty == "sum" else "")
+            + f"  shooting gap {gap}  {wall:.0f} s")
     return rows
 
 
