@@ -33,7 +33,7 @@ __all__ = ["LARGE_SWARM", "PRESETS", "TSympOCNetConfig", "default_preset", "load
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
 _DTYPES = ("float32", "float64")
-INITIAL_GUESSES = ("latent", "routes", "roundabout")
+INITIAL_GUESSES = ("latent", "routes", "roundabout", "slots")
 
 
 def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
@@ -92,7 +92,9 @@ class TSympOCNetConfig:
             plan starts on the latent straight lines) or "routes" (the network is first
             fitted to collision-free grid routes, :mod:`planners.tsympocnet.routes`;
             2-D scenarios with a room only, no warm-up) or "roundabout" (fitted to the
-            IPOPT baseline's roundabout guess, :mod:`planners.guesses`; no warm-up).
+            IPOPT baseline's roundabout guess, :mod:`planners.guesses`; no warm-up) or
+            "slots" (fitted to the prioritised slot guess,
+            :func:`planners.guesses.slot_offsets`; no warm-up).
     """
 
     n_modules: int = 4

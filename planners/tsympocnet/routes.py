@@ -40,7 +40,7 @@ import optax
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from planners.guesses import roundabout_paths
+from planners.guesses import bump_paths, right_normals, slot_offsets
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import solve_latent
@@ -49,7 +49,7 @@ from tsymp_env.geometry import Geometry, obstacle_clearances, wall_clearances
 
 __all__ = ["best_routes", "fit_route_params", "grid_routes", "initial_params",
            "roundabout_init_params", "route_cost", "route_init_params", "route_states",
-           "smooth_route"]
+           "slots_init_params", "smooth_route"]
 
 
 def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
@@ -305,6 +305,22 @@ def route_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: 
     return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
 
 
+def _boundary(problem: ControlProblem) -> tuple[np.ndarray, ...]:
+    """w0, wT, v0, vT of `problem`, each shape (M, dim)."""
+    m, d, half = problem.n_agents, problem.dim, problem.state_dim // 2
+    return tuple(np.asarray(a, np.float64).reshape(m, d) for a in (
+        problem.x0[:half], problem.xT[:half], problem.x0[half:], problem.xT[half:]))
+
+
+def _fit_bump_paths(problem: ControlProblem, config: TSympOCNetConfig, model: Model,
+                    offsets: np.ndarray, *, key: jax.Array, steps: int) -> Any:
+    """Fits `model` to :func:`planners.guesses.bump_paths` with `offsets` (M, dim)."""
+    times = np.linspace(0.0, problem.horizon, 400)
+    w, v = bump_paths(*_boundary(problem), problem.horizon, times / problem.horizon, offsets)
+    states = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], axis=-1)
+    return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
+
+
 def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
                            key: jax.Array, amplitude: float = 0.25, steps: int = 4000) -> Any:
     """Parameters of `model` whose trajectory follows the roundabout guess.
@@ -314,13 +330,30 @@ def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, mo
     time. For the room swap this puts the network in the rotating homotopy class
     instead of the head-on jam of the straight lines.
     """
-    m, d, half = problem.n_agents, problem.dim, problem.state_dim // 2
-    times = np.linspace(0.0, problem.horizon, 400)
-    w, v = roundabout_paths(*(np.asarray(a, np.float64).reshape(m, d) for a in (
-        problem.x0[:half], problem.xT[:half], problem.x0[half:], problem.xT[half:])),
-        problem.horizon, times / problem.horizon, amplitude)
-    states = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], axis=-1)
-    return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
+    w0, wT, _, _ = _boundary(problem)
+    offsets = amplitude * np.linalg.norm(wT - w0, axis=-1)[:, None] * right_normals(wT - w0)
+    return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps)
+
+
+def slots_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
+                      key: jax.Array, steps: int = 4000) -> Any:
+    """Parameters of `model` whose trajectory follows the prioritised slot guess.
+
+    :func:`planners.guesses.slot_offsets`: each drone's Hermite path with a sin^2 bump
+    offset, chosen drone by drone so that every path keeps clear of the obstacles and of
+    the drones placed before it. It routes the 3-D swarm round its boxes, where the
+    roundabout's uniform offset drives drones through them.
+
+    Raises:
+        ValueError: If some drone found no offset that keeps the margins (the message
+            says how many; raise `reach` or lower `spacing`).
+    """
+    offsets, misses = slot_offsets(*_boundary(problem), problem.horizon, problem.geometry,
+                                   problem.radius)
+    if misses:
+        raise ValueError(f"the slot guess placed {misses} of {problem.n_agents} drones "
+                         f"without the margins; use another `initial_guess`")
+    return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps)
 
 
 def initial_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
@@ -330,4 +363,6 @@ def initial_params(problem: ControlProblem, config: TSympOCNetConfig, model: Mod
         return route_init_params(problem, config, model, key=key)
     if config.initial_guess == "roundabout":
         return roundabout_init_params(problem, config, model, key=key)
+    if config.initial_guess == "slots":
+        return slots_init_params(problem, config, model, key=key)
     return None

@@ -1,0 +1,73 @@
+"""The prioritised slot guess (planners.guesses.slot_offsets)."""
+
+import numpy as np
+import pytest
+
+from planners.guesses import bump_paths, slot_offsets
+from tsymp_env.builtins import make_scenario
+from tsymp_env.geometry import clearances_numpy
+from tsymp_env.scenario import Scenario
+
+
+def _ends(s):
+    return s.starts, s.goals, s.start_velocities, s.goal_velocities
+
+
+def _paths(s, offsets, tau):
+    return bump_paths(*_ends(s), s.horizon, tau, offsets)[0]
+
+
+def _least(s, w):
+    g = s.geometry()
+    c = [clearances_numpy(wk, g, s.radius) for wk in w]
+    return (min(x["pairs"].min() for x in c),
+            min(min(x["obstacles"].min(initial=np.inf), x["walls"].min(initial=np.inf))
+                for x in c))
+
+
+def test_slots_route_a_3d_column_of_drones_past_a_box_with_the_margins():
+    swarm = make_scenario("swarm3d")
+    # The seven drones of the column x = 0: their straight lines all meet at (0, 0, 5)
+    # at t = T/2, inside the inflated box.
+    column = np.where(swarm.starts[:, 0] == 0.0)[0]
+    s = Scenario(name="column", dim=3, horizon=10.0, radius=0.2, starts=swarm.starts[column],
+                 goals=swarm.goals[column], obstacles=swarm.obstacles)
+    tau = np.linspace(0.0, 1.0, 201)
+    pair, obstacle = _least(s, _paths(s, np.zeros((len(column), 3)), tau))
+    assert pair < -0.39 and obstacle < -0.4  # the straight lines collide and hit the box
+    offsets, misses = slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius, n_times=201)
+    assert misses == 0
+    pair, obstacle = _least(s, _paths(s, offsets, tau))
+    assert pair >= 0.25 * 0.2 - 1e-5 and obstacle >= 0.5 * 0.2 - 1e-5
+    # Offsets are lattice points (spacing = radius) within the default reach.
+    np.testing.assert_allclose(offsets / 0.2, np.round(offsets / 0.2), atol=1e-9)
+    reach = 0.25 * np.linalg.norm(s.goals - s.starts, axis=-1).max()
+    assert np.linalg.norm(offsets, axis=-1).max() <= reach + 1e-9
+
+
+def test_slots_leave_free_drones_on_their_straight_lines():
+    s = make_scenario("room_swap", n_agents=8)
+    far = Scenario(name="two", dim=2, horizon=10.0, radius=0.02, room=s.room,
+                   starts=np.array([[-0.4, -0.4], [-0.4, 0.4]]),
+                   goals=np.array([[0.4, -0.4], [0.4, 0.4]]))
+    offsets, misses = slot_offsets(*_ends(far), far.horizon, far.geometry(), far.radius)
+    assert misses == 0
+    np.testing.assert_array_equal(offsets, 0.0)
+
+
+def test_slots_report_drones_they_cannot_place():
+    # Two drones swapping through a corridor too narrow for both: a reach of one lattice
+    # step cannot separate them, and the miss is counted, not hidden.
+    s = Scenario(name="swap", dim=2, horizon=10.0, radius=0.02,
+                 starts=np.array([[-0.4, 0.0], [0.4, 0.0]]),
+                 goals=np.array([[0.4, 0.0], [-0.4, 0.0]]))
+    offsets, misses = slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius,
+                                   spacing=0.01, reach=0.01)
+    assert misses == 1 and offsets.shape == (2, 2)
+
+
+@pytest.mark.parametrize("kwargs", [{"spacing": 0.0}, {"reach": -1.0}, {"spacing": np.nan}])
+def test_bad_lattice_is_rejected(kwargs):
+    s = make_scenario("room_swap", n_agents=8)
+    with pytest.raises(ValueError, match="spacing|reach"):
+        slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius, **kwargs)
