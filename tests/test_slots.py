@@ -1,9 +1,13 @@
-"""The prioritised slot guess (planners.guesses.slot_offsets)."""
+"""The prioritised slot guess (planners.guesses.slot_offsets) and the costate fitted with it."""
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from planners.guesses import bump_paths, slot_offsets
+from planners.problem import ControlProblem
+from planners.tsympocnet.routes import path_costates
 from tsymp_env.builtins import make_scenario
 from tsymp_env.geometry import clearances_numpy
 from tsymp_env.scenario import Scenario
@@ -71,3 +75,32 @@ def test_bad_lattice_is_rejected(kwargs):
     s = make_scenario("room_swap", n_agents=8)
     with pytest.raises(ValueError, match="spacing|reach"):
         slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius, **kwargs)
+
+
+def test_path_costates_satisfy_the_hamiltonian_equations_without_the_penalty():
+    with jax.enable_x64(True):
+        base = make_scenario("room_swap", n_agents=8)
+        for drag, c in ((0.0, 0.0), (1.0, 0.5)):
+            s = Scenario(name="s", dim=2, horizon=10.0, radius=0.02, drag=drag, velocity_cost=c,
+                         starts=base.starts, goals=base.goals)
+            problem = ControlProblem.from_scenario(s)
+            times = np.linspace(0.0, 10.0, 4001)
+            offsets = 0.05 * np.random.default_rng(1).normal(size=base.starts.shape)
+            w, v = bump_paths(*_ends(s), s.horizon, times / s.horizon, offsets)
+            x = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], -1)
+            p = path_costates(problem, times, w, v)
+            field = jax.vmap(problem.hamiltonian_vector_field, in_axes=(0, 0, None, None))
+            dx, dp = (np.asarray(a) for a in field(jnp.asarray(x), jnp.asarray(p), 0.0, 1e-3))
+            inner = slice(10, -10)
+            np.testing.assert_allclose(np.gradient(x, times, axis=0)[inner], dx[inner], atol=1e-5)
+            half = x.shape[1] // 2  # p_v' = -dH/dv holds by construction for any path
+            np.testing.assert_allclose(np.gradient(p, times, axis=0)[inner, half:],
+                                       dp[inner, half:], atol=1e-5)
+        # The straight cubic is optimal without constraints (k = c = 0): p_w' = 0 too.
+        s = Scenario(name="s", dim=2, horizon=10.0, radius=0.02, starts=base.starts,
+                     goals=base.goals)
+        w, v = bump_paths(*_ends(s), 10.0, times / 10.0, np.zeros_like(base.starts))
+        p = path_costates(ControlProblem.from_scenario(s), times, w, v)
+        np.testing.assert_allclose(p[inner, :half], np.tile(12 * (s.goals - s.starts).ravel()
+                                                              / 10.0**3, (len(times), 1))[inner],
+                                   atol=1e-6)

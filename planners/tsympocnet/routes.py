@@ -48,8 +48,8 @@ from planners.tsympocnet.loss import Model
 from tsymp_env.geometry import Geometry, obstacle_clearances, wall_clearances
 
 __all__ = ["best_routes", "fit_route_params", "grid_routes", "initial_params",
-           "roundabout_init_params", "route_cost", "route_init_params", "route_states",
-           "slots_init_params", "smooth_route"]
+           "path_costates", "roundabout_init_params", "route_cost", "route_init_params",
+           "route_states", "slots_init_params", "smooth_route"]
 
 
 def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
@@ -204,8 +204,11 @@ def route_states(routes: list[np.ndarray], times: np.ndarray, horizon: float) ->
 
 def fit_route_params(model: Model, problem: ControlProblem, config: TSympOCNetConfig,
                      states: np.ndarray, times: np.ndarray, *, key: jax.Array,
-                     steps: int = 3000, learning_rate: float = 1e-2) -> Any:
-    """Network parameters whose x(t) fits `states` at `times` (least squares, Adam).
+                     steps: int = 3000, learning_rate: float = 1e-2,
+                     costates: np.ndarray | None = None) -> Any:
+    """Network parameters whose x(t) (and p(t)) fit `states` (`costates`) at `times`.
+
+    Least squares, Adam. Without `costates` the costate is left to the physics training.
 
     Args:
         model: The TSympOCNet model of `problem`.
@@ -216,19 +219,24 @@ def fit_route_params(model: Model, problem: ControlProblem, config: TSympOCNetCo
         key: PRNG key of the initialisation.
         steps: Adam steps.
         learning_rate: Adam learning rate.
+        costates: Target costates, shape (N, n), or None.
     """
     dtype = jnp.dtype(config.dtype)
     latent = solve_latent(problem, config.latent_grid, dtype)
     t = jnp.asarray(times, dtype)
     target = jnp.asarray(states, dtype)
+    target_p = None if costates is None else jnp.asarray(costates, dtype)
     half = problem.state_dim // 2
     # Velocities are about 5x larger than position errors that matter; weigh them down.
     scale = jnp.concatenate([jnp.ones(half, dtype), jnp.full(half, 0.1, dtype)])
     opt = optax.adam(optax.cosine_decay_schedule(learning_rate, steps, alpha=0.01))
 
     def loss(params: Any) -> jax.Array:
-        x = model.trajectory(params, latent, t)[0]
-        return jnp.mean(((x - target) * scale) ** 2)
+        x, p = model.trajectory(params, latent, t)[:2]
+        value = jnp.mean(((x - target) * scale) ** 2)
+        if target_p is not None:
+            value = value + jnp.mean((0.1 * (p - target_p)) ** 2)
+        return value
 
     @jax.jit
     def run(params: Any) -> tuple[Any, jax.Array]:
@@ -312,13 +320,43 @@ def _boundary(problem: ControlProblem) -> tuple[np.ndarray, ...]:
         problem.x0[:half], problem.xT[:half], problem.x0[half:], problem.xT[half:]))
 
 
+def path_costates(problem: ControlProblem, times: np.ndarray, w: np.ndarray,
+                  v: np.ndarray) -> np.ndarray:
+    """The costate along a path from Pontryagin's conditions without the penalty term.
+
+    u = v' + k v|v| is B^T p = p_v, and p_v' = -dH/dv gives
+    p_w = -p_v' + 2 k p_v |v| + c v (componentwise |v|; derivatives by second-order
+    finite differences). The penalty enters only p_w', so this is the costate the path
+    would have where no constraint is active.
+
+    Args:
+        problem: The (second-order) control problem.
+        times: Times, shape (N,).
+        w, v: Positions and velocities, each shape (N, M, dim).
+
+    Returns:
+        Costates, shape (N, n), in the state layout.
+    """
+    t = np.asarray(times, np.float64)
+    u = np.gradient(v, t, axis=0, edge_order=2) + problem.drag * v * np.abs(v)
+    p_w = (-np.gradient(u, t, axis=0, edge_order=2) + 2 * problem.drag * u * np.abs(v)
+           + problem.velocity_cost * v)
+    return np.concatenate([p_w.reshape(len(t), -1), u.reshape(len(t), -1)], axis=-1)
+
+
 def _fit_bump_paths(problem: ControlProblem, config: TSympOCNetConfig, model: Model,
-                    offsets: np.ndarray, *, key: jax.Array, steps: int) -> Any:
-    """Fits `model` to :func:`planners.guesses.bump_paths` with `offsets` (M, dim)."""
+                    offsets: np.ndarray, *, key: jax.Array, steps: int,
+                    fit_costate: bool = False) -> Any:
+    """Fits `model` to :func:`planners.guesses.bump_paths` with `offsets` (M, dim).
+
+    With `fit_costate` the costate is fitted too (:func:`path_costates`).
+    """
     times = np.linspace(0.0, problem.horizon, 400)
     w, v = bump_paths(*_boundary(problem), problem.horizon, times / problem.horizon, offsets)
     states = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], axis=-1)
-    return fit_route_params(model, problem, config, states, times, key=key, steps=steps)
+    costates = path_costates(problem, times, w, v) if fit_costate else None
+    return fit_route_params(model, problem, config, states, times, key=key, steps=steps,
+                            costates=costates)
 
 
 def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
@@ -353,7 +391,8 @@ def slots_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: 
     if misses:
         raise ValueError(f"the slot guess placed {misses} of {problem.n_agents} drones "
                          f"without the margins; use another `initial_guess`")
-    return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps)
+    return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps,
+                           fit_costate=True)
 
 
 def initial_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
