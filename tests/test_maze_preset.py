@@ -23,8 +23,8 @@ def _args(**kw):
 
 @pytest.mark.parametrize("name, expected", [
     ("maze", "fast-maze"), ("maze_drag", "fast-maze"), ("room_swap", "fast"),
-    ("room_swap_8", "fast"), ("four_agents", "fast"), ("swarm3d", "fast"), ("my_file", "fast"),
-    ("amaze", "fast")])
+    ("room_swap_8", "fast"), ("four_agents", "fast"), ("swarm3d", "fast-swarm3d"),
+    ("my_file", "fast"), ("amaze", "fast")])
 def test_default_preset_is_fast_maze_only_for_the_maze(name, expected):
     assert default_preset(name) == expected
     assert expected in PRESETS
@@ -32,13 +32,14 @@ def test_default_preset_is_fast_maze_only_for_the_maze(name, expected):
 
 @pytest.mark.parametrize("name, n_agents, expected", [
     ("room_swap_32", 32, "fast"), ("room_swap_64", 64, "fast-large"),
-    ("room_swap_128", 128, "fast-large"), ("swarm3d", 100, "fast-large"),
+    ("room_swap_128", 128, "fast-large"), ("swarm3d", 100, "fast-swarm3d"),
     ("maze", 4, "fast-maze"), ("custom", 63, "fast")])
 def test_default_preset_by_size(name, n_agents, expected):
     assert default_preset(name, n_agents) == expected
     assert build_config(_args(), name, n_agents) == (preset(expected), expected)
     assert preset("fast-large").initial_guess == "roundabout"
     assert preset("fast-large").penalty == "sum"
+    assert preset("fast-swarm3d").initial_guess == "slots"
 
 
 def test_fast_is_still_the_library_default():

@@ -43,6 +43,7 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--preset", choices=sorted(PRESETS), default=None,
                         help=f"named hyper-parameters (default {DEFAULT_PRESET!r}; "
                              f"{default_preset('maze')!r} for the maze, "
+                             f"{default_preset('swarm3d')!r} for the 3-D swarm, "
                              f"{default_preset('room_swap', LARGE_SWARM)!r} for "
                              f"{LARGE_SWARM} drones or more)")
     parser.add_argument("--config", metavar="FILE", default=None,

@@ -14,7 +14,9 @@ Presets (:func:`preset`):
   (see ``docs/planner.md`` for the measured numbers).
 - ``fast-maze``: the maze's default (a route initial guess, :mod:`planners.tsympocnet.routes`).
 - ``fast-large``: the default from :data:`LARGE_SWARM` drones (roundabout initial guess,
-  the cut-off "sum" penalty); :func:`default_preset` picks among the three.
+  the cut-off "sum" penalty).
+- ``fast-swarm3d``: the 3-D swarm's default (slot initial guess, :func:`planners.guesses.
+  slot_offsets`); :func:`default_preset` picks among the four.
 """
 
 from __future__ import annotations
@@ -297,6 +299,13 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=1.0,
         lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
         initial_guess="roundabout"),
+    # The 3-D swarm (default of `tsymp plan --scenario swarm3d`): the network first fitted
+    # to the prioritised slot guess (states and costates), then a gentler, decaying Adam;
+    # from the roundabout, fast-large drives drones through the boxes (docs/planner.md).
+    "fast-swarm3d": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=1500, learning_rate=3e-3, lr_decay=0.1, eps0=1e-4,
+        n1=1.0, lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
+        initial_guess="slots"),
 }
 
 LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
@@ -321,13 +330,16 @@ def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
     """The preset ``tsymp plan`` (and ``plan_scenario``) uses without a preset or config.
 
     "fast-maze" for the maze (from the straight-line start its paths end up through the
-    walls), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
+    walls), "fast-swarm3d" for the 3-D swarm (from the roundabout, drones fly through the
+    boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
     the room swap jams head-on in the middle and the published max penalty pushes one
     pair per time sample), "fast" for everything else (``planners.solve.DEFAULT_PRESET``).
     The measurements behind each are in ``docs/planner.md``.
     """
     if preset_for_scenario(scenario_name) == "published-maze":
         return "fast-maze"
+    if preset_for_scenario(scenario_name) == "published-swarm3d":
+        return "fast-swarm3d"
     if n_agents is not None and n_agents >= LARGE_SWARM:
         return "fast-large"
     return "fast"
