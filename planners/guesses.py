@@ -1,10 +1,16 @@
-"""The "roundabout" initial guess, shared by the IPOPT baseline and TSympOCNet.
+"""Initial guesses from one family of paths: the cubic Hermite path plus a sin^2 bump.
 
-Every drone flies the cubic Hermite path between its boundary states, offset to its
-right by a sin^2(pi t / T) bump of ``amplitude`` times its straight-line distance. When
-all drones cross the middle of a room at once (the room swap), offsetting every one to
-its right turns the head-on jam into one rotating flow: issue #4 measured that IPOPT
-converged from it every time, and from a perturbed straight line often not.
+Every drone flies the cubic Hermite path between its boundary states plus an offset
+times sin^2(pi t / T) (:func:`bump_paths`). Two ways to pick the offsets:
+
+- the "roundabout" (:func:`roundabout_paths`, shared by the IPOPT baseline and
+  TSympOCNet): every drone to its right by ``amplitude`` times its straight-line
+  distance. When all drones cross the middle of a room at once (the room swap), this
+  turns the head-on jam into one rotating flow: issue #4 measured that IPOPT converged
+  from it every time, and from a perturbed straight line often not;
+- the "slots" (:func:`slot_offsets`): prioritised planning, drone by drone, over lattice
+  offsets that keep every path clear of the obstacles and of the drones placed before
+  it (the 3-D swarm's guess).
 """
 
 from __future__ import annotations
@@ -121,7 +127,7 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     runs deepest into an obstacle or wall first; each takes the smallest offset whose
     whole path (on `n_times` times) keeps `obstacle_margin` from every obstacle and wall
     and ``2 radius + pair_margin`` from every drone already placed. This is prioritised
-    planning (as in multi-agent path finding) over a one-parameter family of paths: it
+    planning (as in multi-agent path finding) over a dim-parameter family of paths: it
     gives a collision-free start in one homotopy class, and the training then lowers
     the cost.
 
