@@ -57,7 +57,11 @@ def test_build_config_picks_fast_maze_only_without_preset_and_config(tmp_path):
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"eps0": 1e-3}))
     config, name = build_config(_args(config=str(path)), "maze")
-    assert name == "fast" and config == preset("fast").replace(eps0=1e-3)
+    assert name is None and config == preset("fast").replace(eps0=1e-3)
+    # A file naming its own preset is not labelled with another one.
+    path.write_text(json.dumps({"preset": "fast-large", "eps0": 1e-3}))
+    config, name = build_config(_args(config=str(path)), "maze")
+    assert name is None and config == preset("fast-large").replace(eps0=1e-3)
 
 
 def test_initial_guess_is_validated():

@@ -7,6 +7,7 @@ import argparse
 from planners.commands.plan import (
     add_plan_arguments,
     build_config,
+    describe_config,
     enable_compile_cache,
     print_metrics,
     write_outputs,
@@ -36,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
                            progress=not args.no_progress)
     result.plan.meta["preset"] = name
     paths = write_outputs(result, args.out, gif=True)
-    print(f"demo: room_swap with {scenario.n_agents} drones, preset {name}:")
+    print(f"demo: room_swap with {scenario.n_agents} drones, {describe_config(name, args)}:")
     print_metrics(result.plan.meta["metrics"])
     for path in paths.values():
         print(f"wrote {path}")

@@ -81,6 +81,8 @@ def build_config(args: argparse.Namespace, scenario_name: str | None = None,
     """(config, preset name) from --preset, --config and --steps-scale.
 
     Without --preset and --config the preset is ``default_preset(scenario_name, n_agents)``.
+    With --config the name is None: the file may name its own preset or change any field,
+    and the plan's meta holds the full config.
     """
     if args.preset or args.config or scenario_name is None:
         name = args.preset or DEFAULT_PRESET
@@ -88,10 +90,15 @@ def build_config(args: argparse.Namespace, scenario_name: str | None = None,
         name = default_preset(scenario_name, n_agents)
     config = preset(name)
     if args.config:
-        config = load_config(args.config, base=config)
+        config, name = load_config(args.config, base=config), None
     if args.steps_scale is not None:
         config = config.scaled(args.steps_scale)
     return config, name
+
+
+def describe_config(name: str | None, args: argparse.Namespace) -> str:
+    """"preset NAME" or "config FILE" for the summary line."""
+    return f"preset {name}" if name is not None else f"config {args.config}"
 
 
 def write_outputs(result: PlanResult, out: str, gif: bool) -> dict[str, str]:
@@ -131,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
     result.plan.meta["preset"] = name
     paths = write_outputs(result, args.out, args.gif)
     print(f"planned {scenario.name} ({scenario.n_agents} drones) with {args.method}, "
-          f"preset {name}:")
+          f"{describe_config(name, args)}:")
     print_metrics(result.plan.meta["metrics"])
     for path in paths.values():
         print(f"wrote {path}")
