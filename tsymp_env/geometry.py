@@ -193,9 +193,10 @@ def wall_clearances(positions: jax.Array, room: jax.Array | None, radius: float)
     Returns:
         Clearances, shape (n_agents, 2 dim), or (n_agents, 0) when `room` is None.
     """
+    dtype = jax.dtypes.canonicalize_dtype(positions.dtype)  # NumPy float64 without x64
     if room is None:
-        return jnp.zeros((positions.shape[0], 0), dtype=positions.dtype)
-    room = jnp.asarray(room, dtype=positions.dtype)
+        return jnp.zeros((positions.shape[0], 0), dtype=dtype)
+    room = jnp.asarray(room, dtype=dtype)
     return jnp.concatenate([positions - room[:, 0] - radius, room[:, 1] - positions - radius],
                            axis=-1)
 
@@ -212,7 +213,8 @@ def obstacle_clearances(positions: jax.Array, geometry: Geometry, radius: float)
     if g.box_lows.shape[0]:
         parts.append(box_clearances(positions, g.box_lows, g.box_highs, radius))
     if not parts:
-        return jnp.zeros((positions.shape[0], 0), dtype=positions.dtype)
+        return jnp.zeros((positions.shape[0], 0),
+                         dtype=jax.dtypes.canonicalize_dtype(positions.dtype))
     return jnp.concatenate(parts, axis=-1)
 
 
