@@ -1,18 +1,16 @@
 """End to end: `tsymp plan` (a few hundred steps), the config file, and the example's quick mode."""
 
-import importlib.util
 import json
-import pathlib
 
 import pytest
 from _planner_cache import jax_compile_cache  # noqa: F401  (fixture)
+from scripts import load_script
 
 from planners.cli import main
 from planners.plan import load_plan
 
 pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 def _tiny_config(tmp_path, suffix=".json"):
@@ -59,10 +57,7 @@ def test_tsymp_plan_errors(tmp_path, capsys, monkeypatch):
 
 
 def test_example_quick_mode(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("plan_room_swap",
-                                                  ROOT / "examples" / "plan_room_swap.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("examples/plan_room_swap.py")
     assert module.main(["--quick", "--agents", "4", "--out", str(tmp_path)]) == 0
     assert "room_swap M=4" in capsys.readouterr().out
     assert (tmp_path / "plan.npz").exists()

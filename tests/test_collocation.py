@@ -12,6 +12,8 @@ import pytest
 
 casadi = pytest.importorskip("casadi", reason="the `ipopt` extra (casadi) is not installed")
 
+from scripts import load_script  # noqa: E402
+
 import planners.collocation as C  # noqa: E402
 from planners.plan import load_plan, save_plan  # noqa: E402
 from planners.problem import ControlProblem  # noqa: E402
@@ -274,14 +276,7 @@ def test_missing_casadi_names_the_extra(monkeypatch) -> None:
 
 
 def _scale_module():
-    import importlib.util
-    import pathlib
-
-    path = pathlib.Path(__file__).parents[1] / "benchmarks" / "scale.py"
-    spec = importlib.util.spec_from_file_location("scale_benchmark", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("benchmarks/scale.py")
 
 
 def test_scale_benchmark_bounds_match_the_published_ones() -> None:

@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scripts import load_script
 
 from planners.exact_plans import cubic_plan
 from planners.plan import Plan
@@ -136,13 +137,7 @@ def test_bad_arguments_are_rejected() -> None:
 
 
 def _benchmark():
-    import importlib.util
-    import os
-    path = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "reproduce_paper.py")
-    spec = importlib.util.spec_from_file_location("reproduce_paper_41", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)  # type: ignore[union-attr]
-    return module
+    return load_script("benchmarks/reproduce_paper.py")
 
 
 def test_benchmark_warmup_symmetry_and_row_merge(tmp_path) -> None:

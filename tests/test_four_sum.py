@@ -8,23 +8,18 @@ the published max penalty's four-way tie; see tests/test_four_agent_validation.p
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
 
 import numpy as np
 import pytest
+from scripts import load_script
 
 from planners.rotated_validation import quarter_turn_of, single_agent_scenario
 from tsymp_env.builtins import make_scenario
 
 
 def _benchmark():
-    path = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "reproduce_paper.py")
-    spec = importlib.util.spec_from_file_location("reproduce_paper_four_sum", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)  # type: ignore[union-attr]
-    return module
+    return load_script("benchmarks/reproduce_paper.py")
 
 
 def _fields(cutoff: float, share: float):

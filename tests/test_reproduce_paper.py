@@ -2,16 +2,11 @@
 
 from __future__ import annotations
 
-import importlib.util
-import os
-
 import numpy as np
 import pytest
+from scripts import load_script
 
-_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "reproduce_paper.py")
-_spec = importlib.util.spec_from_file_location("reproduce_paper", _PATH)
-rp = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(rp)  # type: ignore[union-attr]
+rp = load_script("benchmarks/reproduce_paper.py")
 
 CORNERS = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
 

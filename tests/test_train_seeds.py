@@ -8,18 +8,14 @@ meanwhile (the circle parts are run by separate processes on the same file).
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import os
 from types import SimpleNamespace
 from typing import Any
 
 import pytest
+from scripts import load_script
 
-_PATH = os.path.join(os.path.dirname(__file__), "..", "benchmarks", "reproduce_paper.py")
-_spec = importlib.util.spec_from_file_location("reproduce_paper_seeds", _PATH)
-rp = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(rp)  # type: ignore[union-attr]
+rp = load_script("benchmarks/reproduce_paper.py")
 
 
 def _fake_plan(cost: float) -> Any:
