@@ -7,7 +7,10 @@ import pytest
 
 from planners.guesses import bump_paths, slot_offsets
 from planners.problem import ControlProblem
-from planners.tsympocnet.routes import path_costates
+from planners.tsympocnet.config import preset
+from planners.tsympocnet.latent import solve_latent
+from planners.tsympocnet.loss import tsympocnet_model
+from planners.tsympocnet.routes import initial_params, path_costates
 from tsymp_env.builtins import make_scenario
 from tsymp_env.geometry import clearances_numpy
 from tsymp_env.scenario import Scenario
@@ -104,3 +107,26 @@ def test_path_costates_satisfy_the_hamiltonian_equations_without_the_penalty():
         np.testing.assert_allclose(p[inner, :half], np.tile(12 * (s.goals - s.starts).ravel()
                                                               / 10.0**3, (len(times), 1))[inner],
                                    atol=1e-6)
+
+
+def test_slots_start_the_network_on_a_collision_free_plan():
+    swarm = make_scenario("swarm3d")
+    column = np.where(swarm.starts[:, 0] == 0.0)[0]
+    s = Scenario(name="column", dim=3, horizon=10.0, radius=0.2, starts=swarm.starts[column],
+                 goals=swarm.goals[column], obstacles=swarm.obstacles)
+    config = preset("fast-swarm3d")
+    problem = ControlProblem.from_scenario(s, **config.problem_options())
+    model = tsympocnet_model(problem, config)
+    params = initial_params(problem, config, model, key=jax.random.PRNGKey(0))
+    times = np.linspace(0.0, 10.0, 501)
+    x, p = model.trajectory(params, solve_latent(problem, config.latent_grid),
+                            jnp.asarray(times, jnp.float32))[:2]
+    m = len(column)
+    w = np.asarray(x)[:, : 3 * m].reshape(len(times), m, 3)
+    pair, obstacle = _least(s, w)
+    assert pair > 0 and obstacle > 0  # the straight lines: -0.4 and -0.5
+    # The fitted costate's control p_v matches the guess's acceleration.
+    guess, _ = slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius)
+    wg, vg = bump_paths(*_ends(s), s.horizon, times / s.horizon, guess)
+    u = path_costates(problem, times, wg, vg)[:, 3 * m:]
+    assert np.abs(np.asarray(p)[:, 3 * m:] - u).max() < 0.1 * np.abs(u).max()
