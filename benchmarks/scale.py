@@ -36,7 +36,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
 SCENARIOS = ("room_swap_8", "room_swap_16", "room_swap_32", "room_swap_64", "room_swap_128",
              "maze", "swarm3d")
-METHODS = ("ipopt", "tsympocnet", "pinn")
+METHODS = ("ipopt", "ipopt-slots", "tsympocnet", "pinn")  # ipopt-slots: from the slot guess
 # Targets of issue 4 (published-style cost L, runtime in s on this machine).
 TARGETS = {"room_swap_8": (0.072, 120), "room_swap_16": (0.145, 150),
            "room_swap_32": (0.25, 300), "room_swap_64": (0.95, 600), "maze": (0.104, None)}
@@ -66,10 +66,11 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
     """
     scenario = make(scenario_name)
     started = time.perf_counter()
-    if method == "ipopt":
+    if method.startswith("ipopt"):
         from planners.collocation import solve_collocation
 
-        plan = solve_collocation(scenario, seed=seed, time_limit=time_limit)
+        guess = "slots" if method == "ipopt-slots" else "auto"
+        plan = solve_collocation(scenario, seed=seed, time_limit=time_limit, guess=guess)
     else:
         from planners.solve import plan_scenario
 

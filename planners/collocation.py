@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from planners.guesses import roundabout_paths
+from planners.guesses import bump_paths, roundabout_paths, slot_offsets
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
 from tsymp_env.geometry import obstacle_clearances, pair_clearance_matrix, wall_clearances
 from tsymp_env.metrics import trajectory_metrics
@@ -65,6 +65,7 @@ __all__ = [
     "pair_clearance",
     "pair_constraint",
     "roundabout_guess",
+    "slots_guess",
     "segment_clearance",
     "segment_constraint",
     "solve_collocation",
@@ -163,6 +164,9 @@ def _obstacle_constraints(w: Any, scenario: Scenario, radius: float) -> list[Any
 
 
 # ---------------------------------------------------------------- configuration
+GUESSES = ("auto", "roundabout", "grid", "slots")
+
+
 @dataclass(frozen=True, kw_only=True)
 class CollocationConfig:
     """Settings of the IPOPT baseline.
@@ -173,8 +177,9 @@ class CollocationConfig:
         time_limit: Wall-clock limit in seconds for all rounds together, or None.
         seed: 0 for the plain roundabout guess; > 0 randomises the bump sizes.
         roundabout: Bump amplitude, as a fraction of each drone's straight-line distance.
-        guess: "roundabout", "grid" (`grid_path_guess`) or "auto": the roundabout guess,
-            with the grid path for each drone whose roundabout path crosses an obstacle.
+        guess: "roundabout", "grid" (`grid_path_guess`), "slots" (`slots_guess`) or
+            "auto": the roundabout guess, with the grid path for each drone whose
+            roundabout path crosses an obstacle.
         activation: A pair gets constraints in an interval where it comes within
             `activation` x 2 C_d of contact.
         buffer: Constraints are h >= buffer (absorbs IPOPT's tolerance and float32 checks).
@@ -219,8 +224,8 @@ class CollocationConfig:
         for key in ("activation", "tol"):
             if not getattr(self, key) > 0:
                 raise ValueError(f"`{key}` must be > 0, got {getattr(self, key)!r}")
-        if self.guess not in ("auto", "roundabout", "grid"):
-            raise ValueError(f"`guess` must be 'auto', 'roundabout' or 'grid', got {self.guess!r}")
+        if self.guess not in GUESSES:
+            raise ValueError(f"`guess` must be one of {list(GUESSES)}, got {self.guess!r}")
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(f"`time_limit` must be > 0 seconds or None, got {self.time_limit!r}")
 
@@ -264,6 +269,18 @@ def _rk4(x: Any, u: Any, h: Any, drag: float, half: int, substeps: int, abs_: An
     return x
 
 
+def _paths_warm_start(scenario: Scenario, tau: np.ndarray, w: np.ndarray,
+                      v: np.ndarray) -> CollocationWarmStart:
+    """Node states of paths (K = N + 1 times) and the controls that fly them."""
+    N, T, k = len(tau) - 1, scenario.horizon, scenario.drag
+    x = np.concatenate([w.reshape(N + 1, -1), v.reshape(N + 1, -1)], axis=1)
+    # The control that reproduces the next node's velocity (drag included) to first order.
+    dt = T / N
+    vel = x[:, x.shape[1] // 2:]
+    u = np.diff(vel, axis=0) / dt + k * vel[:-1] * np.abs(vel[:-1])
+    return CollocationWarmStart(times=tau * T, states=x, controls=u)
+
+
 def roundabout_guess(scenario: Scenario, n_intervals: int, amplitude: float = 0.25,
                      seed: int = 0) -> CollocationWarmStart:
     """The "roundabout" initial guess: the cubic Hermite path of each drone, offset to its
@@ -271,16 +288,21 @@ def roundabout_guess(scenario: Scenario, n_intervals: int, amplitude: float = 0.
 
     With `seed` > 0 each drone's amplitude is scaled by a factor drawn from U(0.5, 1.5).
     """
-    N, T, k = n_intervals, scenario.horizon, scenario.drag
-    tau = np.linspace(0.0, 1.0, N + 1)
+    tau = np.linspace(0.0, 1.0, n_intervals + 1)
     w, v = roundabout_paths(scenario.starts, scenario.goals, scenario.start_velocities,
-                            scenario.goal_velocities, T, tau, amplitude, seed)
-    x = np.concatenate([w.reshape(N + 1, -1), v.reshape(N + 1, -1)], axis=1)
-    # The control that reproduces the next node's velocity (drag included) to first order.
-    dt = T / N
-    vel = x[:, x.shape[1] // 2:]
-    u = np.diff(vel, axis=0) / dt + k * vel[:-1] * np.abs(vel[:-1])
-    return CollocationWarmStart(times=tau * T, states=x, controls=u)
+                            scenario.goal_velocities, scenario.horizon, tau, amplitude, seed)
+    return _paths_warm_start(scenario, tau, w, v)
+
+
+def slots_guess(scenario: Scenario, n_intervals: int, margin: float = 0.0
+                ) -> CollocationWarmStart:
+    """The prioritised slot guess (:func:`planners.guesses.slot_offsets`, radius + `margin`)."""
+    ends = (scenario.starts, scenario.goals, scenario.start_velocities, scenario.goal_velocities)
+    offsets, _ = slot_offsets(*ends, scenario.horizon, scenario.geometry(),
+                              scenario.radius + margin)
+    tau = np.linspace(0.0, 1.0, n_intervals + 1)
+    w, v = bump_paths(*ends, scenario.horizon, tau, offsets)
+    return _paths_warm_start(scenario, tau, w, v)
 
 
 @jax.jit
@@ -682,6 +704,8 @@ def _solve(scenario: Scenario, config: CollocationConfig,
 
 def _initial_guess(scenario: Scenario, config: CollocationConfig) -> CollocationWarmStart:
     N, m, d = config.n_intervals, scenario.n_agents, scenario.dim
+    if config.guess == "slots":
+        return slots_guess(scenario, N, config.margin)
     guess = roundabout_guess(scenario, N, config.roundabout, config.seed)
     if config.guess == "roundabout" or not scenario.obstacles:
         return guess

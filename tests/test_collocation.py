@@ -218,6 +218,22 @@ def test_roundabout_guess_goes_right_and_keeps_the_ends() -> None:
 
 
 @pytest.mark.slow
+def test_slots_guess_keeps_a_3d_column_clear_of_the_box_at_the_nodes() -> None:
+    swarm = make_scenario("swarm3d")
+    column = np.where(swarm.starts[:, 0] == 0.0)[0]
+    scenario = Scenario(name="column", dim=3, horizon=10.0, radius=0.2,
+                        starts=swarm.starts[column], goals=swarm.goals[column],
+                        obstacles=swarm.obstacles)
+    guess = C._initial_guess(scenario, C.CollocationConfig(n_intervals=50, guess="slots"))
+    m = len(column)
+    pos = guess.states[:, : 3 * m].reshape(51, m, 3)
+    g = scenario.geometry()
+    for w in pos:
+        c = G.clearances_numpy(w, g, scenario.radius)
+        assert c["obstacles"].min() > 0 and c["pairs"].min() > 0
+    np.testing.assert_allclose(pos[[0, -1]], np.stack([scenario.starts, scenario.goals]))
+
+
 def test_grid_guess_threads_the_maze() -> None:
     """The auto guess keeps the roundabout where it is free and routes the others on the
     grid: every node of the guess is clear of every wall segment (drone radius included)."""
@@ -241,7 +257,7 @@ def test_grid_guess_threads_the_maze() -> None:
     ("margin", -0.1, "`margin` must be >= 0"),
     ("activation", 0.0, "`activation` must be > 0"),
     ("time_limit", 0.0, "`time_limit` must be > 0 seconds or None"),
-    ("guess", "straight", "`guess` must be 'auto', 'roundabout' or 'grid'"),
+    ("guess", "straight", "`guess` must be one of"),
 ])
 def test_bad_config_raises(key: str, value, match: str) -> None:
     with pytest.raises(ValueError, match=match):
