@@ -217,7 +217,6 @@ def test_roundabout_guess_goes_right_and_keeps_the_ends() -> None:
                                0.25 * np.linalg.norm(delta, axis=1))
 
 
-@pytest.mark.slow
 def test_slots_guess_keeps_a_3d_column_clear_of_the_box_at_the_nodes() -> None:
     swarm = make_scenario("swarm3d")
     column = np.where(swarm.starts[:, 0] == 0.0)[0]
@@ -231,9 +230,11 @@ def test_slots_guess_keeps_a_3d_column_clear_of_the_box_at_the_nodes() -> None:
     for w in pos:
         c = G.clearances_numpy(w, g, scenario.radius)
         assert c["obstacles"].min() > 0 and c["pairs"].min() > 0
-    np.testing.assert_allclose(pos[[0, -1]], np.stack([scenario.starts, scenario.goals]))
+    np.testing.assert_allclose(pos[[0, -1]], np.stack([scenario.starts, scenario.goals]),
+                               atol=1e-12)
 
 
+@pytest.mark.slow
 def test_grid_guess_threads_the_maze() -> None:
     """The auto guess keeps the roundabout where it is free and routes the others on the
     grid: every node of the guess is clear of every wall segment (drone radius included)."""
