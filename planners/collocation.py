@@ -50,7 +50,12 @@ import numpy as np
 
 from planners.guesses import bump_paths, roundabout_paths, slot_offsets
 from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
-from tsymp_env.geometry import obstacle_clearances, pair_clearance_matrix, wall_clearances
+from tsymp_env.geometry import (
+    obstacle_clearances,
+    pair_clearance_matrix,
+    static_clearances,
+    wall_clearances,
+)
 from tsymp_env.metrics import trajectory_metrics
 from tsymp_env.scenario import Scenario
 
@@ -305,14 +310,7 @@ def slots_guess(scenario: Scenario, n_intervals: int, margin: float = 0.0
     return _paths_warm_start(scenario, tau, w, v)
 
 
-@jax.jit
-def _static_clearance_jit(points: jax.Array, geometry: Any, radius: float) -> jax.Array:
-    parts = [obstacle_clearances(points, geometry, radius),
-             wall_clearances(points, geometry.room, radius)]
-    parts = [p for p in parts if p.shape[1]]
-    if not parts:
-        return jnp.full(points.shape[0], jnp.inf)
-    return jnp.min(jnp.concatenate(parts, axis=1), axis=1)
+_static_clearance_jit = jax.jit(static_clearances)
 
 
 def _static_clearance(scenario: Scenario, points: np.ndarray, radius: float) -> np.ndarray:

@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from tsymp_env.geometry import Geometry, obstacle_clearances, wall_clearances
+from tsymp_env.geometry import Geometry, static_clearances
 
 __all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_paths", "slot_offsets"]
 
@@ -167,12 +167,8 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     padded = jnp.asarray(padded.reshape(n_chunks, chunk, dim), jnp.float32)
 
     def free(points: jax.Array) -> jax.Array:  # (..., dim) -> (...) least obstacle/wall clearance
-        flat = points.reshape(-1, dim)
-        parts = [obstacle_clearances(flat, geometry, radius),
-                 wall_clearances(flat, geometry.room, radius)]
-        h = jnp.concatenate(parts, axis=-1)
-        least = jnp.min(h, axis=-1) if h.shape[-1] else jnp.full(flat.shape[0], jnp.inf)
-        return least.reshape(points.shape[:-1])
+        flat = static_clearances(points.reshape(-1, dim), geometry, radius)
+        return flat.reshape(points.shape[:-1])
 
     @jax.jit
     def score(path: jax.Array, offsets: jax.Array, placed: jax.Array, mask: jax.Array):

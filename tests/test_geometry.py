@@ -21,6 +21,7 @@ from tsymp_env.geometry import (
     pair_clearance_matrix,
     pair_clearances,
     segment_clearances,
+    static_clearances,
     wall_clearances,
 )
 
@@ -141,6 +142,12 @@ def test_agent_clearances_and_all():
     np.testing.assert_allclose(per_agent[2], 0.0, atol=1e-12)  # circle 0.3 - 0.2 - 0.1
     empty = Geometry.from_obstacles([], None, 2)
     assert np.isinf(agent_clearances(a([[0.0, 0.0]]), empty, 0.1)[0])
+    # Without the pairs drone 0 is 0.2 from the top wall, not 0.05 from drone 1.
+    static = jax.jit(static_clearances)(w, g, 0.1)
+    np.testing.assert_allclose(static, np.minimum(c.obstacles.min(-1), c.walls.min(-1)),
+                               atol=1e-12)
+    np.testing.assert_allclose(static, [0.2, -0.05, 0.0], atol=1e-12)
+    assert np.isinf(static_clearances(a([[0.0, 0.0]]), empty, 0.1)[0])
 
 
 def test_nearest_obstacle_direction_points_at_it():

@@ -34,6 +34,7 @@ __all__ = [
     "pair_clearances",
     "safe_norm",
     "segment_clearances",
+    "static_clearances",
     "wall_clearances",
 ]
 
@@ -231,6 +232,24 @@ def all_clearances(positions: jax.Array, geometry: Geometry, radius: float) -> C
         obstacles=obstacle_clearances(positions, geometry, radius),
         walls=wall_clearances(positions, geometry.room, radius),
     )
+
+
+def static_clearances(positions: jax.Array, geometry: Geometry, radius: float) -> jax.Array:
+    """Each point's smallest clearance to any obstacle or wall (other drones ignored).
+
+    Args:
+        positions: Drone centres, shape (n_points, dim).
+        geometry: Obstacles and walls.
+        radius: Drone radius C_d.
+
+    Returns:
+        Shape (n_points,); +inf where there is no obstacle and no wall.
+    """
+    h = jnp.concatenate([obstacle_clearances(positions, geometry, radius),
+                         wall_clearances(positions, geometry.room, radius)], axis=-1)
+    if not h.shape[-1]:
+        return jnp.full(positions.shape[0], jnp.inf, jax.dtypes.canonicalize_dtype(h.dtype))
+    return jnp.min(h, axis=-1)
 
 
 def agent_clearances(positions: jax.Array, geometry: Geometry, radius: float) -> jax.Array:

@@ -45,23 +45,19 @@ from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import solve_latent
 from planners.tsympocnet.loss import Model
-from tsymp_env.geometry import Geometry, obstacle_clearances, wall_clearances
+from tsymp_env.geometry import static_clearances
 
 __all__ = ["best_routes", "fit_route_params", "grid_routes", "initial_params",
            "path_costates", "roundabout_init_params", "route_cost", "route_init_params",
            "route_states", "slots_init_params", "smooth_route"]
 
 
+_static_clearances = jax.jit(static_clearances)
+
+
 def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
     """Smallest obstacle/wall clearance of each point (shape (N, dim) -> (N,))."""
-    c = np.asarray(_clearance_table(jnp.asarray(points), problem.geometry, problem.radius))
-    return c.min(axis=-1) if c.shape[-1] else np.full(len(points), np.inf)
-
-
-@jax.jit
-def _clearance_table(w: jax.Array, g: Geometry, radius: float) -> jax.Array:
-    return jnp.concatenate([obstacle_clearances(w, g, radius), wall_clearances(w, g.room, radius)],
-                           axis=-1)
+    return np.asarray(_static_clearances(jnp.asarray(points), problem.geometry, problem.radius))
 
 
 def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 0.01,
