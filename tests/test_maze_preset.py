@@ -23,7 +23,7 @@ def _args(**kw):
 
 @pytest.mark.parametrize("name, expected", [
     ("maze", "fast-maze"), ("maze_drag", "fast-maze"), ("room_swap", "fast"),
-    ("room_swap_8", "fast"), ("four_agents", "fast"), ("swarm3d", "fast-swarm3d"),
+    ("room_swap_8", "fast"), ("four_agents", "fast-four_agents"), ("swarm3d", "fast-swarm3d"),
     ("my_file", "fast"), ("amaze", "fast")])
 def test_default_preset_is_fast_maze_only_for_the_maze(name, expected):
     assert default_preset(name) == expected

@@ -16,7 +16,10 @@ Presets (:func:`preset`):
 - ``fast-large``: the default from :data:`LARGE_SWARM` drones (roundabout initial guess,
   the cut-off "sum" penalty).
 - ``fast-swarm3d``: the 3-D swarm's default (slot initial guess, :func:`planners.guesses.
-  slot_offsets`); :func:`default_preset` picks among the four.
+  slot_offsets`).
+- ``fast-four_agents``: the four-agent default (the published four-agent settings at half
+  the steps, roundabout initial guess instead of the warm-up, the "sum" penalty);
+  :func:`default_preset` picks among the five.
 """
 
 from __future__ import annotations
@@ -307,6 +310,13 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         n1=1.0, lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
         initial_guess="slots"),
 }
+# Four drones round the circle (default of `tsymp plan --scenario four_agents`): the
+# published four-agent hyper-parameters at half the steps, started from the roundabout
+# guess (the rotating class) instead of the warm-up, with the "sum" penalty, under which
+# the symmetric plan separates into four rotated single-drone problems; measured 5 of 5
+# seeds symmetric with the shooting validator agreeing (docs/readme_four_roundabout.md).
+PRESETS["fast-four_agents"] = PRESETS["published-four_agents"].scaled(0.5).replace(
+    warmup=False, initial_guess="roundabout", penalty="sum", penalty_cutoff=0.1)
 
 LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
 
@@ -333,11 +343,15 @@ def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
     walls), "fast-swarm3d" for the 3-D swarm (from the roundabout, drones fly through the
     boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
     the room swap jams head-on in the middle and the published max penalty pushes one
-    pair per time sample), "fast" for everything else (``planners.solve.DEFAULT_PRESET``).
-    The measurements behind each are in ``docs/planner.md``.
+    pair per time sample), "fast-four_agents" for the four drones round the circle (from
+    the straight lines most seeds end in an asymmetric local optimum), "fast" for
+    everything else (``planners.solve.DEFAULT_PRESET``). The measurements behind each
+    are in ``docs/planner.md``.
     """
     if preset_for_scenario(scenario_name) == "published-maze":
         return "fast-maze"
+    if preset_for_scenario(scenario_name) == "published-four_agents":
+        return "fast-four_agents"
     if preset_for_scenario(scenario_name) == "published-swarm3d":
         return "fast-swarm3d"
     if n_agents is not None and n_agents >= LARGE_SWARM:
