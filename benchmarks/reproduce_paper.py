@@ -17,6 +17,8 @@ Experiments (``ORIGINAL_CODE.md`` sections 4-7):
   results key (``--four-key``), so the published-config rows stay as they are.
 - ``room``: room swap with M = 8 and 16, 10 seeds each, TSympOCNet and PINN:
   mean and standard deviation of cost, D and runtime, beside the published table.
+  ``--room-margin R`` plans every run with the drones' radius inflated by R (D is still
+  measured against the true radius); such rows go under ``room_swap_margin_<R>``.
 
 "Symmetric rotating" is measured, not eyeballed: the scenario is invariant under the
 clockwise quarter turn R(x, y) = (y, -x), which maps drone i's start and goal to drone
@@ -160,9 +162,10 @@ def symmetry(positions: np.ndarray, velocities: np.ndarray) -> dict[str, Any]:
             "symmetric_rotating": bool(error < 0.05 and same_sense)}
 
 
-def run_plan(scenario: Any, method: str, cfg: TSympOCNetConfig, seed: int) -> Any:
+def run_plan(scenario: Any, method: str, cfg: TSympOCNetConfig, seed: int,
+             margin: float = 0.0) -> Any:
     start = time.perf_counter()
-    result = plan_scenario(scenario, method=method, config=cfg, seed=seed)
+    result = plan_scenario(scenario, method=method, config=cfg, seed=seed, margin=margin)
     wall = time.perf_counter() - start
     return result.plan, wall
 
@@ -278,9 +281,10 @@ def part_room(args: argparse.Namespace, log: Any,
     for seed in range(args.seed_start, args.seed_start + args.seeds):
         for m in args.agents:
             for method in ("tsympocnet", "pinn"):
-                plan, wall = run_plan(scenarios[m], method, room_config(method, args), seed)
+                plan, wall = run_plan(scenarios[m], method, room_config(method, args), seed,
+                                      args.room_margin)
                 row = {"n_agents": m, "method": method, "seed": seed, **metrics_row(plan, wall),
-                       "load_after": _uptime()}
+                       "margin": args.room_margin, "load_after": _uptime()}
                 rows.append(row)
                 log(f"room M={m} {method} seed={seed}: cost {row['cost']:.5f}  D "
                     f"{row['min_pair_clearance']:.2e}  runtime {row['runtime_s']:.0f} s")
@@ -379,9 +383,19 @@ def _uptime() -> str | None:
         return None
 
 
+def room_key(args: argparse.Namespace) -> str:
+    """The results key of the room-swap rows: "room_swap", or with a margin its own key."""
+    return "room_swap" if args.room_margin == 0 else f"room_swap_margin_{args.room_margin:g}"
+
+
 def commands_key(part: str, args: argparse.Namespace) -> str:
-    """The key of `part` under the results' "commands" (four-agent rows under their own key)."""
-    return args.four_key if part == "four" and args.four_key != "four_agents" else part
+    """The key of `part` under the results' "commands" (four-agent rows and room rows with a
+    margin under their own key)."""
+    if part == "four" and args.four_key != "four_agents":
+        return args.four_key
+    if part == "room" and args.room_margin != 0:
+        return f"room_margin_{args.room_margin:g}"
+    return part
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -397,6 +411,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--seeds", type=int, default=None, help="room-swap seeds (10)")
     parser.add_argument("--four-seeds", type=int, default=None, help="four-agent seeds (5)")
     parser.add_argument("--agents", default="8,16", help="room-swap sizes")
+    parser.add_argument("--room-margin", type=float, default=0.0, metavar="R",
+                        help="safety margin added to the drones' radius in the room-swap "
+                             "plans (default 0, as published)")
     parser.add_argument("--seed-start", type=int, default=0, help="first seed of each cell")
     parser.add_argument("--drags", default="0,1,2", help="drag values of the single-agent runs")
     parser.add_argument("--no-shoot-four", dest="shoot_four", action="store_false",
@@ -417,6 +434,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     args.parts = parts
     args.agents = [int(m) for m in args.agents.split(",")]
     args.drags = [float(k) for k in args.drags.split(",")]
+    if not (np.isfinite(args.room_margin) and args.room_margin >= 0):
+        parser.error(f"--room-margin must be a finite number >= 0, got {args.room_margin}")
     if not (args.scale > 0 and args.room_scale > 0):
         parser.error(f"--scale and --room-scale must be > 0, got {args.scale}, "
                      f"{args.room_scale}")
@@ -431,8 +450,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
             parser.error("--four-config needs --four-key other than 'four_agents' (the "
                          "published-config rows), e.g. --four-key four_agents_sum")
     args.four_key = args.four_key or "four_agents"
-    if args.four_key in ("commands", "machine", "gap_target", "room_swap") \
-            or args.four_key.startswith("single_obstacle"):
+    if args.four_key in ("commands", "machine", "gap_target") \
+            or args.four_key.startswith(("single_obstacle", "room_swap")):
         parser.error(f"--four-key must not name another part's key, got {args.four_key!r}")
     args.seeds = args.seeds or (2 if args.quick else 10)
     args.four_seeds = args.four_seeds or (2 if args.quick else 5)
@@ -495,16 +514,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 with open(args.out, encoding="utf-8") as f:
                     results = {**json.load(f), "machine": results["machine"],
                                "gap_target": GAP_TARGET}
-            results.setdefault("commands", {})["room"] = {
+            results.setdefault("commands", {})[commands_key("room", args)] = {
                 "command": command, "preset": args.preset, "room_scale": args.room_scale,
-                "seeds": sorted({r["seed"] for r in rows})}
-            results["room_swap"] = {"runs": rows, "summary": summarise_room(rows)}
+                "margin": args.room_margin, "seeds": sorted({r["seed"] for r in rows})}
+            results[room_key(args)] = {"runs": rows, "summary": summarise_room(rows)}
             save()
 
         rows = part_room(args, log, save_room)
         save_room(rows)
         print("\nRoom swap, this machine beside the published table (ORIGINAL_CODE.md s. 7):")
-        print(format_table(results["room_swap"]["summary"]))
+        print(format_table(results[room_key(args)]["summary"]))
     save()
     print(f"\nwrote {args.out} in {time.perf_counter() - start:.0f} s")
     return results

@@ -34,7 +34,9 @@ def room_run(monkeypatch: pytest.MonkeyPatch,
     out.write_text(json.dumps({"single_obstacle": ["kept"], "commands": {"single": "c1"}}))
     seen: list[tuple[int, str, int]] = []
 
-    def run_plan(scenario: Any, method: str, cfg: Any, seed: int) -> tuple[Any, float]:
+    def run_plan(scenario: Any, method: str, cfg: Any, seed: int,
+                 margin: float = 0.0) -> tuple[Any, float]:
+        assert margin == 0.0
         seen.append((scenario.n_agents, method, seed))
         if len(seen) == 2:  # another process writes its part while the room part runs
             data = json.loads(out.read_text())
@@ -70,3 +72,32 @@ def test_saves_keep_what_other_processes_wrote(room_run: Any) -> None:
     cells = {(s["n_agents"], s["method"]): s["runs"] for s in data["room_swap"]["summary"]}
     assert cells == {(8, "tsympocnet"): 2, (8, "pinn"): 2, (16, "tsympocnet"): 2,
                      (16, "pinn"): 2}
+
+
+def test_room_margin_goes_to_every_plan_under_its_own_key(monkeypatch: pytest.MonkeyPatch,
+                                                           tmp_path: Any) -> None:
+    out = tmp_path / "results.json"
+    out.write_text(json.dumps({"room_swap": {"runs": ["kept"]}, "commands": {"room": "c0"}}))
+    margins: list[float] = []
+
+    def run_plan(scenario: Any, method: str, cfg: Any, seed: int,
+                 margin: float = 0.0) -> tuple[Any, float]:
+        margins.append(margin)
+        return _fake_plan(0.07), 1.0
+
+    monkeypatch.setattr(rp, "run_plan", run_plan)
+    rp.main(["--parts", "room", "--seeds", "1", "--agents", "8", "--room-margin", "0.002",
+             "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert margins == [0.002, 0.002]  # TSympOCNet and PINN
+    assert data["room_swap"] == {"runs": ["kept"]} and data["commands"]["room"] == "c0"
+    rows = data["room_swap_margin_0.002"]["runs"]
+    assert [r["margin"] for r in rows] == [0.002, 0.002]
+    assert data["commands"]["room_margin_0.002"]["margin"] == 0.002
+
+
+@pytest.mark.parametrize("value", ["-0.001", "nan", "inf"])
+def test_room_margin_must_be_finite_and_non_negative(value: str, capsys: Any) -> None:
+    with pytest.raises(SystemExit):
+        rp.parse_args(["--parts", "room", "--room-margin", value])
+    assert "--room-margin must be a finite number >= 0" in capsys.readouterr().err
