@@ -25,7 +25,7 @@ def _args(**kw):
     ("maze", "fast-maze"), ("maze_drag", "fast-maze"), ("room_swap", "fast"),
     ("room_swap_8", "fast"), ("four_agents", "fast-four_agents"), ("swarm3d", "fast-swarm3d"),
     ("my_file", "fast"), ("amaze", "fast")])
-def test_default_preset_is_fast_maze_only_for_the_maze(name, expected):
+def test_default_preset_by_scenario_name(name, expected):
     assert default_preset(name) == expected
     assert expected in PRESETS
 
