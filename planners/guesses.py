@@ -21,7 +21,8 @@ import numpy as np
 
 from tsymp_env.geometry import Geometry, static_clearances
 
-__all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_paths", "slot_offsets"]
+__all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_offsets", "roundabout_paths",
+           "slot_offsets"]
 
 
 def hermite_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
@@ -84,23 +85,34 @@ def bump_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
             v + offsets * np.pi / horizon * np.sin(2 * np.pi * t))
 
 
-def roundabout_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
-                     horizon: float, tau: np.ndarray, amplitude: float = 0.25,
-                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Hermite paths offset to the right by amplitude |wT - w0| sin^2(pi tau).
+def roundabout_offsets(w0: np.ndarray, wT: np.ndarray, amplitude: float = 0.25,
+                       seed: int = 0) -> np.ndarray:
+    """The roundabout's mid-flight offsets: amplitude |wT - w0| to each drone's right.
 
     With `seed` > 0 each drone's amplitude is scaled by a factor drawn from U(0.5, 1.5).
 
     Returns:
-        Positions and velocities, each shape (K, M, dim).
+        Offsets, shape (M, dim).
     """
     if not np.isfinite(amplitude) or amplitude < 0:
         raise ValueError(f"`amplitude` must be a finite number >= 0, got {amplitude!r}")
-    scale = amplitude * np.linalg.norm(np.asarray(wT) - np.asarray(w0), axis=-1)
+    delta = np.asarray(wT) - np.asarray(w0)
+    scale = amplitude * np.linalg.norm(delta, axis=-1)
     if seed:
         scale = scale * np.random.default_rng(seed).uniform(0.5, 1.5, scale.shape)
-    offsets = scale[:, None] * right_normals(np.asarray(wT) - np.asarray(w0))
-    return bump_paths(w0, wT, v0, vT, horizon, tau, offsets)
+    return scale[:, None] * right_normals(delta)
+
+
+def roundabout_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
+                     horizon: float, tau: np.ndarray, amplitude: float = 0.25,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Hermite paths offset to the right by amplitude |wT - w0| sin^2(pi tau)
+    (:func:`roundabout_offsets`).
+
+    Returns:
+        Positions and velocities, each shape (K, M, dim).
+    """
+    return bump_paths(w0, wT, v0, vT, horizon, tau, roundabout_offsets(w0, wT, amplitude, seed))
 
 
 def _lattice_offsets(dim: int, spacing: float, reach: float) -> np.ndarray:

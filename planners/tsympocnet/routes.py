@@ -40,7 +40,7 @@ import optax
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from planners.guesses import bump_paths, right_normals, slot_offsets
+from planners.guesses import bump_paths, roundabout_offsets, slot_offsets
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import solve_latent
@@ -365,7 +365,7 @@ def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, mo
     instead of the head-on jam of the straight lines.
     """
     w0, wT, _, _ = _boundary(problem)
-    offsets = amplitude * np.linalg.norm(wT - w0, axis=-1)[:, None] * right_normals(wT - w0)
+    offsets = roundabout_offsets(w0, wT, amplitude)
     return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps)
 
 
