@@ -23,13 +23,10 @@ from tsymp_env.builtins import make_scenario
 MEASURED = {"warmup": False, "initial_guess": "roundabout", "penalty": "sum",
             "penalty_cutoff": 0.1}
 
-
-def _benchmark():
-    return load_script("benchmarks/reproduce_paper.py")
+rp = load_script("benchmarks/reproduce_paper.py")
 
 
 def test_preset_is_the_measured_benchmark_config() -> None:
-    rp = _benchmark()
     args = rp.parse_args(["--parts", "four", "--scale", "0.5",
                           "--four-config", json.dumps(MEASURED),
                           "--four-key", "four_agents_roundabout_sum_scale_0.5"])
@@ -48,14 +45,13 @@ def _guess(amplitude: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_roundabout_guess_is_symmetric_rotating_and_the_straight_lines_are_not() -> None:
-    symmetry = _benchmark().symmetry
     w, v = _guess(0.25)
-    got = symmetry(w, v)
+    got = rp.symmetry(w, v)
     assert got["symmetric_rotating"] and got["symmetry_error"] < 1e-12
     # The straight lines are quarter-turn symmetric too, but pass through the centre
     # (no turning sense): the criterion does not count them.
     w0, v0 = _guess(0.0)
-    straight = symmetry(w0, v0)
+    straight = rp.symmetry(w0, v0)
     assert straight["symmetry_error"] < 1e-12 and not straight["same_turning_sense"]
 
 
@@ -65,7 +61,7 @@ def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
 
     config = preset("fast-four_agents").replace(adam_steps=150, lbfgs_steps=0)
     plan = plan_scenario(make_scenario("four_agents"), config=config, seed=3).plan
-    got = _benchmark().symmetry(plan.positions, plan.velocities)
+    got = rp.symmetry(plan.positions, plan.velocities)
     assert got["symmetric_rotating"], got
     metrics = plan.meta["metrics"]
     assert metrics["min_pair_clearance"] > 0.1  # the pairs stay beyond the cut-off

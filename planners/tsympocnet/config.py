@@ -319,6 +319,9 @@ PRESETS["fast-four_agents"] = PRESETS["published-four_agents"].scaled(0.5).repla
     warmup=False, initial_guess="roundabout", penalty="sum", penalty_cutoff=0.1)
 
 LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
+# Built-in scenarios with a default of their own (by their published preset).
+_FAST_OF_PUBLISHED = {"published-maze": "fast-maze", "published-four_agents": "fast-four_agents",
+                      "published-swarm3d": "fast-swarm3d"}
 
 
 def preset(name: str) -> TSympOCNetConfig:
@@ -348,12 +351,9 @@ def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
     everything else (``planners.solve.DEFAULT_PRESET``). The measurements behind each
     are in ``docs/planner.md``.
     """
-    if preset_for_scenario(scenario_name) == "published-maze":
-        return "fast-maze"
-    if preset_for_scenario(scenario_name) == "published-four_agents":
-        return "fast-four_agents"
-    if preset_for_scenario(scenario_name) == "published-swarm3d":
-        return "fast-swarm3d"
+    published = preset_for_scenario(scenario_name)
+    if published in _FAST_OF_PUBLISHED:
+        return _FAST_OF_PUBLISHED[published]
     if n_agents is not None and n_agents >= LARGE_SWARM:
         return "fast-large"
     return "fast"
