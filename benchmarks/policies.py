@@ -1,9 +1,9 @@
 """Plans as policies: replay, LQR tracking and re-planning, with and without disturbance.
 
 For room_swap (M = 8) and the maze, flies each plan with the three policies of
-:mod:`planners.policy` for seeded episodes, with no disturbance and with Gaussian
+:mod:`planners.policies` for seeded episodes, with no disturbance and with Gaussian
 action noise plus a constant wind, and scores every episode with the shared
-metrics (:mod:`planners.evaluate`, true drone radius). Prints a table and writes
+metrics (:mod:`planners.evaluation`, true drone radius). Prints a table and writes
 ``benchmarks/results/policies.json``. A replay-sampling comparison (average,
 midpoint, start) on the same plans is included.
 
@@ -29,11 +29,13 @@ import sys
 import time
 from typing import Any
 
-from planners.evaluate import EvaluationConfig, evaluate_policy
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.plan import Plan, load_plan, save_plan
-from planners.policy import PlanReplayPolicy, PlanTrackingPolicy, ReplanningPolicy
-from planners.reference import SAMPLINGS
-from planners.replan import make_replanner
+from planners.policies.reference import SAMPLINGS
+from planners.policies.replanners import make_replanner
+from planners.policies.replanning import ReplanningPolicy
+from planners.policies.replay import PlanReplayPolicy
+from planners.policies.tracking import PlanTrackingPolicy
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -51,13 +53,13 @@ def get_plan(name: str, scenario: Scenario, args: argparse.Namespace) -> tuple[P
     start = time.perf_counter()
     params = None
     if args.planner == "ipopt":
-        from planners.collocation import solve_collocation
+        from planners.baselines.collocation.planner import solve_collocation
 
         plan = solve_collocation(scenario, n_intervals=100, margin=args.margin,
                                  time_limit=args.plan_time_limit)
     else:
-        from planners.solve import plan_scenario
-        from planners.tsympocnet.config import preset
+        from planners.pipeline import plan_scenario
+        from planners.tsympocnet.presets import preset
 
         config = preset(args.preset)
         if args.quick:

@@ -1,7 +1,7 @@
 """Which control to hold over an environment step when replaying a plan open loop.
 
 Replays two kinds of exact plans in ``DroneSwarmEnv`` with each sampling of
-:mod:`planners.reference` (midpoint, average, start) and prints the largest position
+:mod:`planners.policies.reference` (midpoint, average, start) and prints the largest position
 error from the planned path over the episode, for several step lengths dt:
 
 - smooth: the cubic rest-to-rest path of 3 drones on parallel lanes with drag k = 1,
@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.evaluate import rollout
-from planners.exact_plans import cubic_plan, held_control_plan
+from planners.evaluation.rollout import rollout
+from planners.guesses.closed_form import cubic_plan, held_control_plan
 from planners.plan import Plan
-from planners.policy import PlanReplayPolicy
-from planners.reference import SAMPLINGS
+from planners.policies.reference import SAMPLINGS
+from planners.policies.replay import PlanReplayPolicy
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.scenario import Scenario
 

@@ -10,7 +10,7 @@ Experiments (``ORIGINAL_CODE.md`` sections 4-7):
   symmetric rotating solution, the symmetry of the warm-up's boundary velocities, and
   two shooting gaps: the paper's validation (one drone shot round the circle without
   the pair constraints, rotated by 90, 180, 270 degrees:
-  :mod:`planners.rotated_validation`, with the final eps and, for the published max
+  :mod:`planners.validation.rotated`, with the final eps and, for the published max
   penalty, also with eps/4, its share in a four-way tie) and the full 32-dimensional
   attempt. ``--four-config JSON`` merges config fields over the four-agent preset
   (e.g. ``{"penalty": "sum", "penalty_cutoff": 0.1}``); such rows go under their own
@@ -59,10 +59,11 @@ from typing import Any
 
 import numpy as np
 
-from planners.rotated_validation import quarter_turn, validate_by_rotation
-from planners.shooting import validate_by_shooting
-from planners.solve import plan_scenario
-from planners.tsympocnet.config import TSympOCNetConfig, preset
+from planners.pipeline import plan_scenario
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.presets import preset
+from planners.validation.rotated import quarter_turn, validate_by_rotation
+from planners.validation.shooting import validate_by_shooting
 from tsymp_env.builtins import make_scenario
 
 PUBLISHED = {  # ORIGINAL_CODE.md section 7: (runtime s, L, D) mean and std
@@ -104,7 +105,7 @@ def rotated_eps_scales(cfg: TSympOCNetConfig) -> dict[float, str]:
 
     "max": the paper's literal eps, and eps/4, the exact one for a symmetric plan (the
     four drones tie in the max and share its force; see
-    :mod:`planners.rotated_validation`). "sum": every drone feels its own constraints
+    :mod:`planners.validation.rotated`). "sum": every drone feels its own constraints
     at the full eps, so while the pairs stay beyond the cut-off the four-drone problem
     separates and eps (not eps/4) is exact; eps/4 would be the wrong problem.
     """

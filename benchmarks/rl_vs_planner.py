@@ -1,9 +1,9 @@
 """RL baselines (PPO, SAC; stable-baselines3) against the TSympOCNet planner, one evaluation.
 
 For each scenario (default: single_obstacle with drag k = 1, and four_agents) this
-plans with ``planners.solve.plan_scenario`` (TSympOCNet, optionally the PINN; without
+plans with ``planners.pipeline.plan_scenario`` (TSympOCNet, optionally the PINN; without
 and with a 5 mm safety margin on the drone radius, scored against the true one), trains
-PPO and SAC with ``planners.sb3.train_rl`` for a wall-time budget each, and flies every
+PPO and SAC with ``planners.rl.train.train_rl`` for a wall-time budget each, and flies every
 method with the shared evaluation (``tsymp compare``'s ``compare_methods``): success
 rate, collisions, control cost, terminal error, compute to obtain the policy and time
 per step, without disturbance and with Gaussian action noise. Prints the tables and
@@ -26,8 +26,8 @@ import sys
 import time
 from dataclasses import asdict
 
-from planners.commands.compare import compare_methods, markdown_table, write_comparison
-from planners.evaluate import EvaluationConfig
+from planners.evaluation.compare import compare_methods, markdown_table, write_comparison
+from planners.evaluation.rollout import EvaluationConfig
 from tsymp_env.builtins import make_scenario
 
 SCENARIOS = {"single_obstacle": {"drag": 1.0}, "four_agents": {}}
@@ -35,7 +35,7 @@ SCENARIOS = {"single_obstacle": {"drag": 1.0}, "four_agents": {}}
 
 def _plan(scenario, method: str, seed: int, margin: float, out: str, reuse: bool) -> dict:
     from planners.commands.plan import write_outputs
-    from planners.solve import plan_scenario
+    from planners.pipeline import plan_scenario
 
     path = os.path.join(out, "plan.npz")
     if not (reuse and os.path.exists(path)):
@@ -50,7 +50,7 @@ def _plan(scenario, method: str, seed: int, margin: float, out: str, reuse: bool
 
 def _train(scenario, algo: str, seed: int, out: str, budget_s: float, timesteps: int,
            reuse: bool) -> dict:
-    from planners.sb3 import train_rl
+    from planners.rl.train import train_rl
 
     if not (reuse and os.path.exists(os.path.join(out, "model.zip"))):
         run = train_rl(scenario, algo=algo, mode="shared", seed=seed, out_dir=out,

@@ -67,12 +67,12 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
     scenario = make(scenario_name)
     started = time.perf_counter()
     if method.startswith("ipopt"):
-        from planners.collocation import solve_collocation
+        from planners.baselines.collocation.planner import solve_collocation
 
         guess = "slots" if method == "ipopt-slots" else "auto"
         plan = solve_collocation(scenario, seed=seed, time_limit=time_limit, guess=guess)
     else:
-        from planners.solve import plan_scenario
+        from planners.pipeline import plan_scenario
 
         plan = plan_scenario(scenario, method=method, preset=preset, seed=seed).plan
     wall = time.perf_counter() - started

@@ -23,11 +23,11 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from planners.pinn import pinn_model
+from planners.baselines.pinn import pinn_model
 from planners.problem import ControlProblem
-from planners.tsympocnet.config import preset
 from planners.tsympocnet.loss import tsympocnet_model
-from planners.tsympocnet.train import Trainer
+from planners.tsympocnet.presets import preset
+from planners.tsympocnet.trainer import Trainer
 from tsymp_env.builtins import make_scenario
 
 

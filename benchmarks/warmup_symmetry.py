@@ -1,6 +1,6 @@
 """The four-drone warm-up phase alone, per seed: is its first-order solution symmetric?
 
-Runs exactly the trainer's warm-up phase (:func:`planners.tsympocnet.train.train` with
+Runs exactly the trainer's warm-up phase (:func:`planners.tsympocnet.trainer.train` with
 ``warmup``: the same network initialisation ``fold_in(key, 1000)``, the same task keys
 ``fold_in(key, task)``, the same (eps, l) stages, Adam then L-BFGS per stage) on the
 first-order problem w' = u of ``four_agents``, and reports per seed:
@@ -32,9 +32,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from planners.problem import ControlProblem
-from planners.tsympocnet.config import preset
 from planners.tsympocnet.loss import tsympocnet_model
-from planners.tsympocnet.train import Trainer, warmup_problem
+from planners.tsympocnet.presets import preset
+from planners.tsympocnet.trainer import Trainer, warmup_problem
 from tsymp_env.builtins import make_scenario
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))

@@ -11,7 +11,7 @@ import os
 import sys
 
 from planners import load_plan, plan_scenario, save_plan
-from planners.tsympocnet.config import preset
+from planners.tsympocnet.presets import preset
 from tsymp_env.builtins import make_scenario
 
 

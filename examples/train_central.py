@@ -2,7 +2,7 @@
 
 The agent sees every drone's observation concatenated and outputs every drone's
 acceleration (``tsymp_env.gym_env.DroneSwarmGymEnv`` behind
-``planners.sb3_env.HorizonTerminal``). The run is scored by the shared evaluation.
+``planners.rl.envs.HorizonTerminal``). The run is scored by the shared evaluation.
 
     .venv/bin/python examples/train_central.py --algo sac      # about 5 minutes on 2 cores
     .venv/bin/python examples/train_central.py --quick         # seconds (a smoke run)
@@ -13,8 +13,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from planners.evaluate import EvaluationConfig, evaluate_policy
-from planners.sb3 import RLConfig, load_policy, train_rl
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
+from planners.rl.policy import load_policy
+from planners.rl.train import RLConfig, train_rl
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,6 +1,6 @@
 """Decentralised PPO with parameter sharing: one policy flies every drone of four_agents.
 
-Each drone is one slot of an SB3 VecEnv (``planners.sb3_env.SharedSwarmVecEnv``): the
+Each drone is one slot of an SB3 VecEnv (``planners.rl.envs.SharedSwarmVecEnv``): the
 policy sees only that drone's observation (own state, goal offset, time left, nearest
 neighbours, nearest obstacle). The run is then scored by the shared evaluation, the
 same code that scores the planners.
@@ -14,8 +14,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from planners.evaluate import EvaluationConfig, evaluate_policy
-from planners.sb3 import RLConfig, load_policy, train_rl
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
+from planners.rl.policy import load_policy
+from planners.rl.train import RLConfig, train_rl
 
 
 def main(argv: list[str] | None = None) -> int:

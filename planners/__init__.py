@@ -1,11 +1,14 @@
 """planners: TSympOCNet (JAX + optax), the PINN baseline, validators and policies."""
 
-from planners.evaluate import evaluate_policy
+from planners.evaluation.rollout import evaluate_policy
+from planners.pipeline import PlanResult, TSympOCNetPlanner, plan_metrics, plan_scenario
 from planners.plan import Plan, load_plan, save_plan
-from planners.policy import PlanReplayPolicy, PlanTrackingPolicy, ReplanningPolicy
+from planners.policies.replanning import ReplanningPolicy
+from planners.policies.replay import PlanReplayPolicy
+from planners.policies.tracking import PlanTrackingPolicy
 from planners.problem import ControlProblem, log_barrier_penalty
-from planners.solve import PlanResult, TSympOCNetPlanner, plan_metrics, plan_scenario
-from planners.tsympocnet.config import PRESETS, TSympOCNetConfig, load_config
+from planners.tsympocnet.config import TSympOCNetConfig, load_config
+from planners.tsympocnet.presets import PRESETS
 
 __all__ = ["PRESETS", "ControlProblem", "Plan", "PlanReplayPolicy", "PlanResult",
            "PlanTrackingPolicy", "ReplanningPolicy", "TSympOCNetConfig", "TSympOCNetPlanner",

@@ -1,4 +1,4 @@
-"""Test helpers: closed-form plans (see `planners.exact_plans`) and a planner around them.
+"""Test helpers: closed-form plans (see `planners.guesses.closed_form`) and a planner around them.
 
 ``CubicPlanner``: the cubic plan as a planner (``plan(scenario, warm_start)``), so the
 re-planning policy can be tested end to end in milliseconds.
@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.exact_plans import cubic_plan
+from planners.guesses.closed_form import cubic_plan
 from planners.plan import Plan
 from tsymp_env.scenario import Scenario
 

@@ -12,7 +12,7 @@ from planners.commands.plan import (
     print_metrics,
     write_outputs,
 )
-from planners.solve import plan_scenario
+from planners.pipeline import plan_scenario
 from tsymp_env.builtins import make_scenario
 
 __all__ = ["register", "run"]

@@ -4,7 +4,7 @@ Policies are built by the functions in :data:`POLICY_BUILDERS`, keyed by the
 ``--policy`` name. Extension point: a new kind of policy (for example an SB3 model
 given with ``--model DIR``) adds its options in :func:`register` and a builder
 ``(args, plan, scenario) -> (policy, view)`` here; the evaluation itself
-(:func:`planners.evaluate.evaluate_policy`) is the same for all of them.
+(:func:`planners.evaluation.evaluate_policy`) is the same for all of them.
 """
 
 from __future__ import annotations
@@ -14,9 +14,11 @@ import os
 from collections.abc import Callable
 from typing import Any
 
-from planners.evaluate import EvaluationConfig, evaluate_policy, write_evaluation
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, write_evaluation
 from planners.plan import Plan, load_plan
 from tsymp_env.scenario import Scenario
+
+__all__ = ["POLICY_BUILDERS", "register", "run"]
 
 
 def _wind(text: str) -> tuple[float, ...]:
@@ -85,20 +87,20 @@ def _plan_path(text: str) -> str:
 
 
 def _replay(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
-    from planners.policy import PlanReplayPolicy
+    from planners.policies.replay import PlanReplayPolicy
 
     return PlanReplayPolicy(plan)
 
 
 def _track(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
-    from planners.policy import PlanTrackingPolicy
+    from planners.policies.tracking import PlanTrackingPolicy
 
     return PlanTrackingPolicy(plan)
 
 
 def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
-    from planners.policy import ReplanningPolicy
-    from planners.replan import make_replanner
+    from planners.policies.replanners import make_replanner
+    from planners.policies.replanning import ReplanningPolicy
 
     planner, warm_start = make_replanner(args.replanner, plan, steps=args.replan_steps)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
@@ -117,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     if (args.plan is None) == (args.model is None):
         raise ValueError("give exactly one of --plan PLAN or --model DIR")
     if args.model is not None:  # an SB3 run: same evaluation, through predict()
-        from planners.sb3 import load_policy
+        from planners.rl.policy import load_policy
 
         policy = load_policy(args.model)
         scenario, args.view, args.policy = policy.scenario, "gym", f"{policy.algo}-{policy.mode}"

@@ -7,15 +7,10 @@ import json
 import os
 from typing import Any
 
+from planners.pipeline import DEFAULT_PRESET, METHODS, PlanResult, plan_scenario
 from planners.plan import save_plan
-from planners.solve import DEFAULT_PRESET, METHODS, PlanResult, plan_scenario
-from planners.tsympocnet.config import (
-    LARGE_SWARM,
-    PRESETS,
-    default_preset,
-    load_config,
-    preset,
-)
+from planners.tsympocnet.config import load_config
+from planners.tsympocnet.presets import LARGE_SWARM, PRESETS, default_preset, preset
 from tsymp_env.builtins import make_scenario
 
 __all__ = ["add_plan_arguments", "enable_compile_cache", "register", "run", "write_outputs"]

@@ -11,6 +11,8 @@ from planners.commands import add_scenario_arguments, scenario_from_args
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.metrics import trajectory_metrics
 
+__all__ = ["register", "rollout", "run"]
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(

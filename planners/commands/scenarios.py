@@ -6,6 +6,8 @@ import argparse
 
 from tsymp_env.builtins import BUILTIN_SCENARIOS, make_scenario
 
+__all__ = ["register", "run"]
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("scenarios", help="list the built-in scenarios",

@@ -40,12 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        from planners.sb3 import train_rl
+        from planners.rl.train import train_rl
     except ImportError as err:
         raise RuntimeError(f"train-rl needs stable-baselines3 and torch: pip install "
                            f"'tsymp[rl]' ({err})") from err
 
-    from planners.sb3 import RLConfig
+    from planners.rl.train import RLConfig
 
     scenario = scenario_from_args(args)
     config = RLConfig(n_copies=args.n_copies)

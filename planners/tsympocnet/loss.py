@@ -16,7 +16,7 @@ Where the code and the paper differ, the code is followed (its table used it):
   penalty floored at 0 with the C^1 quadratic branch, componentwise drag.
 
 A :class:`Model` bundles ``init`` and ``trajectory`` so the trainer runs
-TSympOCNet and the PINN baseline (:mod:`planners.pinn`) on the same machinery.
+TSympOCNet and the PINN baseline (:mod:`planners.baselines.pinn`) on the same machinery.
 """
 
 from __future__ import annotations

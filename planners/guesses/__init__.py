@@ -1,0 +1,29 @@
+"""Initial guesses from one family of paths: the cubic Hermite path plus a sin^2 bump.
+
+Every drone flies the cubic Hermite path between its boundary states plus an offset
+times sin^2(pi t / T) (:func:`bump_paths`). Two ways to pick the offsets:
+
+- the "roundabout" (:func:`roundabout_paths`, shared by the IPOPT baseline and
+  TSympOCNet): every drone to its right by ``amplitude`` times its straight-line
+  distance. When all drones cross the middle of a room at once (the room swap), this
+  turns the head-on jam into one rotating flow: issue #4 measured that IPOPT converged
+  from it every time, and from a perturbed straight line often not;
+- the "slots" (:func:`slot_offsets`): prioritised planning, drone by drone, over lattice
+  offsets that keep every path clear of the obstacles and of the drones placed before
+  it (the 3-D swarm's guess).
+"""
+
+from planners.guesses.closed_form import cubic_plan, held_control_plan
+from planners.guesses.grid import best_routes, grid_routes, route_cost, route_states, smooth_route
+from planners.guesses.paths import (
+    bump_paths,
+    hermite_paths,
+    right_normals,
+    roundabout_offsets,
+    roundabout_paths,
+)
+from planners.guesses.slots import slot_offsets
+
+__all__ = ["best_routes", "bump_paths", "cubic_plan", "grid_routes", "held_control_plan",
+           "hermite_paths", "right_normals", "roundabout_offsets", "roundabout_paths",
+           "route_cost", "route_states", "slot_offsets", "smooth_route"]

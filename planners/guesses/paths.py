@@ -1,0 +1,98 @@
+"""One family of paths: the cubic Hermite path plus a sin^2 bump, and the roundabout offsets."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_offsets",
+           "roundabout_paths"]
+
+
+def hermite_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
+                  horizon: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cubic Hermite paths through the boundary states.
+
+    Args:
+        w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
+        horizon: T.
+        tau: Normalised times t / T in [0, 1], shape (K,).
+
+    Returns:
+        Positions and velocities, each shape (K, M, dim).
+    """
+    T, t = horizon, np.asarray(tau, np.float64)[:, None, None]
+    h = (2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2)
+    dh = (6 * t**2 - 6 * t, 3 * t**2 - 4 * t + 1, -6 * t**2 + 6 * t, 3 * t**2 - 2 * t)
+    w = h[0] * w0 + h[1] * T * v0 + h[2] * wT + h[3] * T * vT
+    v = (dh[0] * w0 + dh[2] * wT) / T + dh[1] * v0 + dh[3] * vT
+    return w, v
+
+
+def right_normals(delta: np.ndarray) -> np.ndarray:
+    """Unit vectors to the right of each direction `delta` (M, dim), dim 2 or 3.
+
+    In 3-D "right" is delta x e_z (delta x e_x for vertical directions); a zero
+    direction gets a zero normal.
+    """
+    delta = np.asarray(delta, np.float64)
+    if delta.shape[-1] == 2:
+        right = np.stack([delta[:, 1], -delta[:, 0]], axis=-1)
+    else:
+        right = np.cross(delta, np.array([0.0, 0.0, 1.0]))
+        vertical = np.linalg.norm(right, axis=-1) < 1e-9 * (1 + np.linalg.norm(delta, axis=-1))
+        right[vertical] = np.cross(delta[vertical], np.array([1.0, 0.0, 0.0]))
+    norm = np.linalg.norm(right, axis=-1, keepdims=True)
+    return np.where(norm > 0, right / np.where(norm > 0, norm, 1.0), 0.0)
+
+
+def bump_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
+               horizon: float, tau: np.ndarray, offsets: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Hermite paths plus ``offsets sin^2(pi tau)``: the family both guesses draw from.
+
+    The bump and its derivative vanish at both ends, so the boundary states hold.
+
+    Args:
+        w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
+        horizon: T.
+        tau: Normalised times t / T in [0, 1], shape (K,).
+        offsets: Each drone's offset at mid-flight, shape (M, dim).
+
+    Returns:
+        Positions and velocities, each shape (K, M, dim).
+    """
+    t = np.asarray(tau, np.float64)[:, None, None]
+    w, v = hermite_paths(w0, wT, v0, vT, horizon, tau)
+    offsets = np.asarray(offsets, np.float64)[None]
+    return (w + offsets * np.sin(np.pi * t) ** 2,
+            v + offsets * np.pi / horizon * np.sin(2 * np.pi * t))
+
+
+def roundabout_offsets(w0: np.ndarray, wT: np.ndarray, amplitude: float = 0.25,
+                       seed: int = 0) -> np.ndarray:
+    """The roundabout's mid-flight offsets: amplitude |wT - w0| to each drone's right.
+
+    With `seed` > 0 each drone's amplitude is scaled by a factor drawn from U(0.5, 1.5).
+
+    Returns:
+        Offsets, shape (M, dim).
+    """
+    if not np.isfinite(amplitude) or amplitude < 0:
+        raise ValueError(f"`amplitude` must be a finite number >= 0, got {amplitude!r}")
+    delta = np.asarray(wT) - np.asarray(w0)
+    scale = amplitude * np.linalg.norm(delta, axis=-1)
+    if seed:
+        scale = scale * np.random.default_rng(seed).uniform(0.5, 1.5, scale.shape)
+    return scale[:, None] * right_normals(delta)
+
+
+def roundabout_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
+                     horizon: float, tau: np.ndarray, amplitude: float = 0.25,
+                     seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Hermite paths offset to the right by amplitude |wT - w0| sin^2(pi tau)
+    (:func:`roundabout_offsets`).
+
+    Returns:
+        Positions and velocities, each shape (K, M, dim).
+    """
+    return bump_paths(w0, wT, v0, vT, horizon, tau, roundabout_offsets(w0, wT, amplitude, seed))

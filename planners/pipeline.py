@@ -1,0 +1,207 @@
+"""The public API of the planner: `plan_scenario`, `TSympOCNetPlanner`, `plan_metrics`.
+
+``plan_scenario`` builds the control problem of a scenario (the drones' radius
+inflated by ``margin``), trains TSympOCNet or the PINN baseline, evaluates it on
+``n_times`` uniform times from 0 to T and returns a validated :class:`Plan`
+(positions, velocities, controls u = B^T p, costates) whose ``meta`` records the
+scenario, planner, config, metrics, margin and the final (eps, l) of the schedule
+(so a shooting validator can rebuild H_{eps,l}).
+"""
+
+from __future__ import annotations
+
+import contextlib
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from planners.baselines.pinn import pinn_model
+from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan, validate_plan
+from planners.problem import ControlProblem
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.loss import hamiltonian_residuals, tsympocnet_model, uniform_times
+from planners.tsympocnet.presets import default_preset
+from planners.tsympocnet.presets import preset as get_preset
+from planners.tsympocnet.trainer import TrainResult, train
+from tsymp_env.builtins import make_scenario
+from tsymp_env.metrics import trajectory_metrics
+from tsymp_env.scenario import Scenario
+
+__all__ = ["DEFAULT_PRESET", "METHODS", "PlanResult", "TSympOCNetPlanner", "plan_metrics",
+           "plan_scenario", "resolve_config"]
+
+METHODS = {"tsympocnet": tsympocnet_model, "pinn": pinn_model}
+DEFAULT_PRESET = "fast"
+
+
+class PlanResult(NamedTuple):
+    """Outcome of :func:`plan_scenario`.
+
+    Attributes:
+        plan: The validated plan on `n_times` uniform times.
+        params: Trained parameters (pass as `init_params` to warm-start a later solve).
+        history: One dict per chunk of steps (phase, stage, kind, step, loss, ...).
+    """
+
+    plan: Plan
+    params: Any
+    history: list[dict[str, Any]]
+
+
+def resolve_config(config: TSympOCNetConfig | None = None, preset: str | None = None
+                   ) -> TSympOCNetConfig:
+    """`config` if given, else the named `preset`, else the default preset."""
+    if config is not None:
+        if not isinstance(config, TSympOCNetConfig):
+            raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
+        return config
+    return get_preset(preset or DEFAULT_PRESET)
+
+
+def plan_metrics(scenario: Scenario, times: np.ndarray, positions: np.ndarray,
+                 velocities: np.ndarray, controls: np.ndarray, *,
+                 hamiltonian_residual: float, runtime_s: float, iterations: int,
+                 seed: int) -> dict[str, Any]:
+    """The metrics of a plan: :func:`tsymp_env.metrics.trajectory_metrics` plus run data.
+
+    ``cost_costate`` is trajectory_metrics' ``cost_control`` (trapezoid of
+    1/2|u|^2 + 1/2 c|v|^2 with the saved u = B^T p), renamed. ``start_error`` and
+    ``start_velocity_error`` mirror ``terminal_error`` at t = 0 (zero for TSympOCNet by
+    construction, a penalty residue for the PINN). ``kinematic_error`` is the largest
+    |dw/dt - v| over drones and times (dw/dt by second-order finite differences of the
+    saved positions): a model that fits x(t) = (w, v) without w' = v (the PINN when
+    under-trained) moves its positions at a speed its velocities and controls do not
+    show, so its position-based ``cost`` can read below any feasible plan's.
+    """
+    m = trajectory_metrics(scenario, times, positions, velocities, controls)
+    m["cost_costate"] = m.pop("cost_control")
+    positions, velocities = np.asarray(positions, np.float64), np.asarray(velocities, np.float64)
+    m["start_error"] = float(np.linalg.norm(positions[0] - scenario.starts, axis=-1).max())
+    m["start_velocity_error"] = float(
+        np.linalg.norm(velocities[0] - scenario.start_velocities, axis=-1).max())
+    speed = np.gradient(positions, np.asarray(times, np.float64), axis=0, edge_order=2)
+    m["kinematic_error"] = float(np.linalg.norm(speed - velocities, axis=-1).max())
+    m.update(hamiltonian_residual=float(hamiltonian_residual), runtime_s=float(runtime_s),
+             iterations=int(iterations), seed=int(seed))
+    return m
+
+
+def _precision(config: TSympOCNetConfig) -> contextlib.AbstractContextManager[Any]:
+    return jax.enable_x64(True) if config.dtype == "float64" else contextlib.nullcontext()
+
+
+def _evaluate_plan(result: TrainResult, n_times: int) -> tuple[np.ndarray, ...]:
+    problem, data = result.problem, result.data
+
+    @jax.jit
+    def evaluate(params: Any, data: Any) -> tuple[jax.Array, ...]:
+        t = uniform_times(n_times, problem.horizon, data.latent.z.dtype)
+        x, p, xdot, pdot = result.model.trajectory(params, data.latent, t)
+        rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, data.eps, data.l)
+        return x, p, jnp.mean(rx**2) + jnp.mean(rp**2)
+
+    x, p, residual = evaluate(result.params, data)
+    residual = float(residual)
+    x, p = np.asarray(x, np.float64), np.asarray(p, np.float64)
+    k, m, d = n_times, problem.n_agents, problem.dim
+    positions = x[:, : m * d].reshape(k, m, d)
+    velocities = x[:, m * d:].reshape(k, m, d)
+    controls = p[:, m * d:].reshape(k, m, d)
+    costates = np.concatenate([p[:, : m * d].reshape(k, m, d), controls], axis=-1)
+    times = np.linspace(0.0, problem.horizon, n_times)
+    return times, positions, velocities, controls, costates, residual
+
+
+def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
+                  config: TSympOCNetConfig | None = None, preset: str | None = None,
+                  seed: int = 0, margin: float = 0.0, init_params: Any = None,
+                  n_times: int = 1001, progress: bool = False, checkpoint_dir: str | None = None,
+                  resume: bool = False) -> PlanResult:
+    """Plans `scenario` with TSympOCNet (or the PINN baseline).
+
+    Args:
+        scenario: A Scenario, a built-in name or a scenario JSON path.
+        method: "tsympocnet" or "pinn".
+        config: Hyper-parameters; overrides `preset`.
+        preset: A preset name (see :data:`planners.tsympocnet.presets.PRESETS`); default
+            :func:`planners.tsympocnet.presets.default_preset` of the scenario (what
+            ``tsymp plan`` uses: "fast", "fast-maze" for the maze, "fast-large" for 64
+            drones or more).
+        seed: PRNG seed of the initialisation and the time samples.
+        margin: Safety margin >= 0 added to the drones' radius in the constraints.
+        init_params: Parameters of an earlier solve of a scenario with as many drones
+            (warm start; skips the warm-up).
+        n_times: Points of the plan's uniform time grid (>= 3).
+        progress: Show a progress bar.
+        checkpoint_dir: Directory for the training checkpoint.
+        resume: Resume from the checkpoint in `checkpoint_dir`.
+
+    Returns:
+        The plan, the trained parameters and the training history.
+
+    Raises:
+        ValueError: On an unknown method or preset, bad `seed`/`n_times`/`margin`.
+        planners.tsympocnet.trainer.TrainingDivergedError: If training produced NaNs.
+    """
+    if method not in METHODS:
+        raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
+    if isinstance(n_times, bool) or not isinstance(n_times, (int, np.integer)) or n_times < 3:
+        raise ValueError(f"`n_times` must be an int >= 3, got {n_times!r}")
+    if resume and not checkpoint_dir:
+        raise ValueError("`resume=True` needs a `checkpoint_dir`")
+    if not isinstance(scenario, Scenario):
+        scenario = make_scenario(scenario)
+    if config is None and preset is None:
+        preset = default_preset(scenario.name, scenario.n_agents)
+    cfg = resolve_config(config, preset)
+    problem = ControlProblem.from_scenario(scenario, margin=margin, **cfg.problem_options())
+    with _precision(cfg):
+        result = train(problem, cfg, METHODS[method], key=jax.random.PRNGKey(int(seed)),
+                       init_params=init_params, progress=progress,
+                       checkpoint_dir=checkpoint_dir, resume=resume)
+        times, pos, vel, ctrl, cost, residual = _evaluate_plan(result, int(n_times))
+    metrics = plan_metrics(scenario, times, pos, vel, ctrl, hamiltonian_residual=residual,
+                           runtime_s=result.runtime_s, iterations=result.iterations, seed=seed)
+    eps, l = cfg.schedule()[-1]
+    meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
+            "scenario": scenario.to_dict(), "planner": method, "config": cfg.to_dict(),
+            "preset": None if config is not None else preset,
+            "metrics": metrics, "margin": float(margin), "eps": eps, "l": l,
+            "seed": int(seed), "warmup_velocities": result.warmup_velocities}
+    plan = validate_plan(Plan(times, pos, vel, ctrl, cost, meta), "plan_scenario")
+    return PlanResult(plan=plan, params=result.params, history=result.history)
+
+
+class TSympOCNetPlanner:
+    """The planner protocol of re-planning policies: ``plan(scenario, warm_start)``.
+
+    Args:
+        config: Hyper-parameters (default: each scenario's default preset, as
+            :func:`plan_scenario` picks it).
+        method: "tsympocnet" or "pinn".
+        seed: PRNG seed.
+        margin: Safety margin added to the drones' radius.
+    """
+
+    def __init__(self, config: TSympOCNetConfig | None = None, *, method: str = "tsympocnet",
+                 seed: int = 0, margin: float = 0.0):
+        if method not in METHODS:
+            raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
+        if not margin >= 0:
+            raise ValueError(f"`margin` must be >= 0, got {margin!r}")
+        self.config = None if config is None else resolve_config(config)
+        self.method, self.seed, self.margin = method, int(seed), float(margin)
+
+    def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:
+        """Plans `scenario`, optionally from the parameters of an earlier plan.
+
+        Returns:
+            (plan, warm_start for the next call).
+        """
+        result = plan_scenario(scenario, method=self.method, config=self.config, seed=self.seed,
+                               margin=self.margin, init_params=warm_start)
+        return result.plan, result.params

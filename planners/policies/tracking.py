@@ -1,0 +1,69 @@
+"""LQR tracking of a plan."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from planners.plan import Plan
+from planners.policies.base import _PolicyBase, make_tracker
+from planners.policies.observation import env_spec
+from planners.policies.reference import check_plan_matches
+
+__all__ = ["PlanTrackingPolicy"]
+
+
+class PlanTrackingPolicy(_PolicyBase):
+    """Closed loop: u = u_plan(t_k) - K_k (x - x_plan(t_k)), clipped to the action bound.
+
+    K_k is the time-varying LQR gain of each drone (block diagonal, see
+    :mod:`planners.policies.lqr`): the environment's RK4 step is linearised along the plan and
+    the discrete Riccati recursion runs backward once, here in the constructor.
+
+    Args:
+        plan: The plan to track.
+        env: The environment (checked against the plan; its dt and substeps are used).
+        dt: Step length when no `env` is given (default T / 200).
+        n_substeps: RK4 substeps when no `env` is given.
+        q_position: LQR weight of the position error (per unit time).
+        q_velocity: LQR weight of the velocity error.
+        r: LQR weight of the control deviation.
+        terminal_scale: Terminal weight Q_T = terminal_scale * diag(q_position, q_velocity).
+        sampling: Feed-forward control sampling, as for `PlanReplayPolicy`.
+
+    Raises:
+        ValueError: If the plan does not match `env`, or on a non-positive weight.
+    """
+
+    def __init__(self, plan: Plan, env: Any = None, *, dt: float | None = None,
+                 n_substeps: int = 1, q_position: float = 100.0, q_velocity: float = 10.0,
+                 r: float = 1.0, terminal_scale: float = 10.0, sampling: str = "midpoint"):
+        for key, value, strict in (("q_position", q_position, True), ("q_velocity", q_velocity,
+                                   False), ("r", r, True), ("terminal_scale", terminal_scale,
+                                                           False)):
+            if not (np.isfinite(value) and (value > 0 if strict else value >= 0)):
+                raise ValueError(f"`{key}` must be finite and {'>' if strict else '>='} 0, "
+                                 f"got {value!r}")
+        self.plan, self.sampling = plan, sampling
+        self.weights = {"q_position": float(q_position), "q_velocity": float(q_velocity),
+                        "r": float(r), "terminal_scale": float(terminal_scale)}
+        self._configure(plan.scenario, env, dt, n_substeps, plan.margin)
+        self.tracker = make_tracker(plan, self.scenario, self.dt, 0, self.n_steps,
+                                    self.n_substeps, sampling, self.weights)
+
+    @property
+    def gains(self) -> np.ndarray:
+        """LQR gains, shape (n_steps, n_agents, dim, 2 dim)."""
+        return self.tracker.gains
+
+    def bind(self, env: Any) -> PlanTrackingPolicy:
+        spec = env_spec(env)
+        check_plan_matches(self.plan.scenario, spec.scenario, margin=self.plan.margin)
+        if (not np.isclose(spec.dt, self.dt) or spec.n_steps != self.n_steps
+                or spec.n_substeps != self.n_substeps):
+            self.__init__(self.plan, env, sampling=self.sampling, **self.weights)
+        return self
+
+    def act(self, positions: np.ndarray, velocities: np.ndarray, t: float) -> np.ndarray:
+        return self.tracker.control(positions, velocities, self._step_index(t))

@@ -1,0 +1,106 @@
+"""A trained stable-baselines3 run (``tsymp train-rl``) as a policy of the shared evaluation."""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any
+
+import numpy as np
+
+from tsymp_env.scenario import Scenario
+
+__all__ = ["RUN_FORMAT", "SB3Policy", "load_policy"]
+
+RUN_FORMAT = "tsymp-rl-run"
+
+
+class SB3Policy:
+    """A trained SB3 run as a policy of the shared evaluation.
+
+    ``predict`` takes the Gymnasium view's flat joint observation (shape
+    (M * obs_dim,), or a batch of them) and returns the joint action in [-1, 1] (shape
+    (M * dim,)). In mode "shared" the one network acts for each drone on that drone's
+    slice of the joint observation; in mode "central" on the whole vector. Observations
+    are normalised with the run's frozen ``VecNormalize`` statistics. Calling the
+    policy on a ``DroneSwarmEnv`` observation dict returns the action dict in physical
+    units.
+
+    Attributes:
+        run: The run's ``run.json``.
+        scenario: The scenario it was trained on.
+        model: The SB3 model.
+    """
+
+    def __init__(self, run_dir: str | os.PathLike[str]):
+        from stable_baselines3 import PPO, SAC
+
+        self.run_dir = os.fspath(run_dir)
+        path = os.path.join(self.run_dir, "run.json")
+        if not os.path.exists(path):
+            raise FileNotFoundError(f"--model: no run.json in {self.run_dir!r}; give a "
+                                    f"directory written by `tsymp train-rl`")
+        with open(path, encoding="utf-8") as f:
+            self.run = json.load(f)
+        if self.run.get("format") != RUN_FORMAT:
+            raise ValueError(f"{path}: `format` must be {RUN_FORMAT!r}, got "
+                             f"{self.run.get('format')!r}")
+        self.scenario = Scenario.from_dict(self.run["scenario"], source=path)
+        self.algo, self.mode = self.run["algo"], self.run["mode"]
+        cls = PPO if self.algo == "ppo" else SAC
+        self.model = cls.load(os.path.join(self.run_dir, "model.zip"), device="cpu")
+        self._norm = None
+        norm_path = os.path.join(self.run_dir, "vecnormalize.pkl")
+        if os.path.exists(norm_path):
+            import pickle
+
+            with open(norm_path, "rb") as f:  # trusted run directories only, as model.zip
+                self._norm = pickle.load(f)
+            self._norm.training = False
+
+    @property
+    def training_seconds(self) -> float:
+        return float(self.run["training_seconds"])
+
+    def bind(self, env: Any) -> SB3Policy:
+        """Refuses an environment of another scenario than the one trained on."""
+        from planners.policies.observation import env_spec
+        from planners.policies.reference import check_plan_matches
+
+        try:
+            check_plan_matches(self.scenario, env_spec(env).scenario)
+        except ValueError as err:
+            raise ValueError(f"the SB3 run {self.run_dir!r} does not match the environment: "
+                             f"{err}") from err
+        return self
+
+    def predict(self, observation: np.ndarray, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+        m, d = self.scenario.n_agents, self.scenario.dim
+        obs = np.asarray(observation, np.float32)
+        size = self.model.observation_space.shape[0] * (m if self.mode == "shared" else 1)
+        if obs.ndim not in (1, 2) or obs.shape[-1] != size:
+            raise ValueError(f"`observation` must be the joint observation of shape ({size},) "
+                             f"or (batch, {size}) for {self.scenario.name!r}, got {obs.shape}")
+        joint = obs.reshape(-1, size)
+        rows = joint.reshape(-1, size // m) if self.mode == "shared" else joint
+        if self._norm is not None:
+            rows = self._norm.normalize_obs(rows)
+        action, _ = self.model.predict(rows, deterministic=deterministic)
+        action = np.asarray(action, np.float32).reshape(joint.shape[0], m * d)
+        return (action[0] if obs.ndim == 1 else action), state
+
+    def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        a_max = self.scenario.max_acceleration
+        agents = [f"drone_{i}" for i in range(self.scenario.n_agents)]
+        missing = [a for a in agents if a not in observations]
+        if missing:
+            raise KeyError(f"SB3Policy needs every drone's observation, missing {missing[:5]}")
+        joint = np.concatenate([np.asarray(observations[a], np.float32) for a in agents])
+        u = np.clip(self.predict(joint)[0], -1.0, 1.0).reshape(len(agents), -1) * a_max
+        return {a: u[i].astype(np.float32) for i, a in enumerate(agents)}
+
+
+def load_policy(run_dir: str | os.PathLike[str]) -> SB3Policy:
+    """The run in `run_dir` (written by :func:`train_rl`) as an :class:`SB3Policy`."""
+    return SB3Policy(run_dir)

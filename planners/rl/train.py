@@ -1,0 +1,320 @@
+"""Train stable-baselines3 agents (PPO, SAC) on a scenario and load them back as policies.
+
+:func:`train_rl` trains on one of the two views of :mod:`planners.rl.envs` (``mode
+"shared"``: one policy for every drone, parameter sharing; ``"central"``: one agent
+for the joint observation and action) and writes a run directory:
+
+==========================  ===========================================================
+file                        content
+==========================  ===========================================================
+``model.zip``               the SB3 model (cloudpickle inside: load only trusted files)
+``vecnormalize.pkl``        ``VecNormalize`` statistics (observations and returns)
+``run.json``                scenario, algorithm, mode, :class:`RLConfig`, environment
+                            keyword arguments (the reward weights), seeds, timesteps
+                            and wall time of every training segment, versions
+``scenario.json``           the scenario in the scenario-file format
+``monitor.csv``             one row per episode (per drone in mode "shared"): return,
+                            length, time, final goal distance, collision steps
+``training_curve.png``      episode return and final goal distance over timesteps
+==========================  ===========================================================
+
+:func:`load_policy` (:mod:`planners.rl.policy`) reads a run back as an
+:class:`SB3Policy` with SB3's ``predict`` on the Gymnasium view's joint observation, so
+:func:`planners.evaluation.evaluate_policy` scores it exactly as it scores the planners.
+
+Rewards are the environment's and nothing else: the only change from its defaults is
+the documented weight ``terminal_position_weight`` (100 instead of 10, so that the
+last few centimetres to the goal matter against the running cost).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from planners.rl.curve import plot_training_curve
+from planners.rl.policy import RUN_FORMAT, SB3Policy, load_policy
+from tsymp_env.builtins import make_scenario
+from tsymp_env.scenario import Scenario, save_scenario
+
+__all__ = ["ALGOS", "MODES", "RLConfig", "SB3Policy", "load_policy", "train_rl"]
+
+ALGOS = ("ppo", "sac")
+MODES = ("shared", "central")
+
+
+@dataclass(frozen=True, kw_only=True)
+class RLConfig:
+    """Training settings (defaults tuned for small scenarios on 2 CPU cores).
+
+    Args:
+        train_steps_per_horizon: Environment steps per horizon while training (dt =
+            T / this); the agent is evaluated at the evaluation's dt (default T / 200)
+            with the same observation, a feedback law u(obs). 50 steps make the
+            terminal reward 4x closer in steps than 200 and train 4x more episodes.
+        n_copies: Copies of the swarm stepped together (None: 16 for PPO, 8 for SAC;
+            SAC takes one gradient step per step of all copies).
+        gamma: Discount factor.
+        learning_rate: Adam step size.
+        net_arch: Hidden layer widths of the policy and value networks.
+        control_weight: ``DroneSwarmEnv`` reward weight of the running cost.
+        collision_penalty: ``DroneSwarmEnv`` penalty per step in collision.
+        terminal_position_weight: ``DroneSwarmEnv`` weight of |w - g|^2 at the end.
+        terminal_velocity_weight: ``DroneSwarmEnv`` weight of |v - v_g|^2 at the end.
+        action_noise: Training disturbance (``DroneSwarmEnv`` argument), default 0.
+        start_jitter: Training start perturbation (``DroneSwarmEnv`` argument).
+        normalize: Normalise observations and returns with ``VecNormalize``.
+        ppo_n_steps: PPO rollout length per slot.
+        ppo_batch_size: PPO minibatch size.
+        ppo_epochs: PPO epochs per rollout.
+        ppo_log_std_init: Initial log standard deviation of PPO's Gaussian actions.
+        sac_buffer_size: SAC replay buffer size.
+        sac_batch_size: SAC minibatch size.
+        sac_learning_starts: SAC steps of random actions before learning.
+    """
+
+    train_steps_per_horizon: int = 50
+    n_copies: int | None = None
+    gamma: float = 0.99
+    learning_rate: float = 3e-4
+    net_arch: tuple[int, ...] = (64, 64)
+    control_weight: float = 1.0
+    collision_penalty: float = 1.0
+    terminal_position_weight: float = 100.0
+    terminal_velocity_weight: float = 1.0
+    action_noise: float = 0.0
+    start_jitter: float = 0.0
+    normalize: bool = True
+    ppo_n_steps: int = 256
+    ppo_batch_size: int = 512
+    ppo_epochs: int = 5
+    ppo_log_std_init: float = -1.0
+    sac_buffer_size: int = 200_000
+    sac_batch_size: int = 256
+    sac_learning_starts: int = 1000
+
+    def __post_init__(self) -> None:
+        for key in ("train_steps_per_horizon", "ppo_n_steps", "ppo_batch_size", "ppo_epochs",
+                    "sac_buffer_size", "sac_batch_size"):
+            value = getattr(self, key)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"`{key}` must be an int >= 1, got {value!r}")
+        if self.n_copies is not None and (not isinstance(self.n_copies, int)
+                                          or self.n_copies < 1):
+            raise ValueError(f"`n_copies` must be None or an int >= 1, got {self.n_copies!r}")
+        if not 0.0 < self.gamma <= 1.0:
+            raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma!r}")
+        for key in ("learning_rate", "control_weight", "collision_penalty",
+                    "terminal_position_weight", "terminal_velocity_weight", "action_noise",
+                    "start_jitter", "sac_learning_starts"):
+            value = getattr(self, key)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"`{key}` must be a finite number >= 0, got {value!r}")
+        object.__setattr__(self, "net_arch", tuple(int(w) for w in self.net_arch))
+
+    def copies(self, algo: str) -> int:
+        """Swarm copies per training step for `algo`."""
+        return self.n_copies or (16 if algo == "ppo" else 8)
+
+    def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
+        """``DroneSwarmEnv`` keyword arguments of training (the reward settings)."""
+        return {"dt": scenario.horizon / self.train_steps_per_horizon,
+                "control_weight": self.control_weight,
+                "collision_penalty": self.collision_penalty,
+                "terminal_position_weight": self.terminal_position_weight,
+                "terminal_velocity_weight": self.terminal_velocity_weight,
+                "action_noise": self.action_noise, "start_jitter": self.start_jitter}
+
+
+def _check_choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"`{name}` must be one of {list(allowed)}, got {value!r}")
+    return value
+
+
+def _make_vec_env(scenario: Scenario, algo: str, mode: str, config: RLConfig) -> Any:
+    from planners.rl.envs import SharedSwarmVecEnv, make_central_vec_env
+
+    kwargs = config.env_kwargs(scenario)
+    if mode == "shared":
+        return SharedSwarmVecEnv(scenario, n_copies=config.copies(algo), **kwargs)
+    return make_central_vec_env(scenario, config.copies(algo), **kwargs)
+
+
+def _new_model(algo: str, venv: Any, config: RLConfig, seed: int) -> Any:
+    from stable_baselines3 import PPO, SAC
+
+    arch = list(config.net_arch)
+    if algo == "ppo":
+        rollout = config.ppo_n_steps * venv.num_envs  # a minibatch no larger than a rollout
+        return PPO("MlpPolicy", venv, n_steps=config.ppo_n_steps,
+                   batch_size=min(config.ppo_batch_size, rollout), n_epochs=config.ppo_epochs,
+                   gamma=config.gamma, learning_rate=config.learning_rate, seed=seed,
+                   device="cpu", policy_kwargs={"net_arch": arch,
+                                                "log_std_init": config.ppo_log_std_init})
+    return SAC("MlpPolicy", venv, buffer_size=config.sac_buffer_size,
+               batch_size=config.sac_batch_size, learning_starts=config.sac_learning_starts,
+               gamma=config.gamma, learning_rate=config.learning_rate, seed=seed, device="cpu",
+               policy_kwargs={"net_arch": arch})
+
+
+def _callback(total: int, time_budget_s: float | None, progress: bool) -> Any:
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm.auto import tqdm
+
+    class _ProgressAndBudget(BaseCallback):
+        """A tqdm bar over timesteps; stops training once the wall-time budget is spent."""
+
+        def _on_training_start(self) -> None:
+            self.start = time.perf_counter()
+            self.bar = tqdm(total=total, unit="step", disable=not progress, smoothing=0.1)
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.training_env.num_envs)
+            return time_budget_s is None or time.perf_counter() - self.start < time_budget_s
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    return _ProgressAndBudget()
+
+
+def _versions() -> dict[str, str]:
+    import gymnasium
+    import stable_baselines3
+    import torch
+
+    return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__,
+            "gymnasium": gymnasium.__version__}
+
+
+def _write_json(path: str, data: dict[str, Any]) -> None:
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, path)
+
+
+def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 300_000,
+             mode: str = "shared", seed: int = 0, out_dir: str | os.PathLike[str] = "runs/rl",
+             resume: bool = False, config: RLConfig | None = None,
+             time_budget_s: float | None = None, progress: bool = True,
+             torch_threads: int | None = 1) -> dict[str, Any]:
+    """Trains PPO or SAC on `scenario` and writes the run directory (see the module).
+
+    Args:
+        scenario: A Scenario, a built-in name or a scenario JSON path.
+        algo: "ppo" or "sac".
+        timesteps: Training timesteps of this call (slot-steps: in mode "shared" each
+            drone's step counts).
+        mode: "shared" (one policy per drone, parameter sharing) or "central".
+        seed: Seed of the networks, the action sampling and the environment; a resumed
+            segment uses ``seed + segment index`` (recorded in ``run.json``).
+        out_dir: The run directory.
+        resume: Continue the run in `out_dir` (same scenario, algorithm and mode; its
+            recorded config is used).
+        config: Training settings (default :class:`RLConfig`); ignored on resume.
+        time_budget_s: Stop this segment after this many seconds of wall time.
+        progress: Show a progress bar.
+        torch_threads: Torch intra-op threads while training (restored afterwards); one
+            thread is several times faster for these small networks on a loaded machine
+            (SAC on single_obstacle, this 2-core machine under load: 17 steps per second
+            with torch's default threads, 69 with one). None: leave as is.
+
+    Returns:
+        The contents of ``run.json``.
+
+    Raises:
+        ValueError: On a bad algorithm, mode, timesteps or seed, or a resume that does
+            not match the run in `out_dir`.
+        FileNotFoundError: On resume without a run in `out_dir`.
+    """
+    from stable_baselines3 import PPO, SAC
+    from stable_baselines3.common.monitor import ResultsWriter
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    _check_choice(algo, "algo", ALGOS)
+    _check_choice(mode, "mode", MODES)
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"`timesteps` must be an int >= 1, got {timesteps!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
+    if time_budget_s is not None and not time_budget_s > 0:
+        raise ValueError(f"`time_budget_s` must be None or > 0, got {time_budget_s!r}")
+    if not isinstance(scenario, Scenario):
+        scenario = make_scenario(scenario)
+    out = os.fspath(out_dir)
+    run_path = os.path.join(out, "run.json")
+    if resume:
+        if not os.path.exists(run_path):
+            raise FileNotFoundError(f"--resume: no run.json in {out!r}; train without --resume "
+                                    f"first")
+        with open(run_path, encoding="utf-8") as f:
+            run = json.load(f)
+        for key, value in (("algo", algo), ("mode", mode)):
+            if run[key] != value:
+                raise ValueError(f"--resume: the run in {out!r} has {key} {run[key]!r}, got "
+                                 f"{value!r}")
+        if Scenario.from_dict(run["scenario"]).to_dict() != scenario.to_dict():
+            raise ValueError(f"--resume: the run in {out!r} was trained on scenario "
+                             f"{run['scenario']['name']!r}, got {scenario.name!r}")
+        cfg = RLConfig(**{**run["config"], "net_arch": tuple(run["config"]["net_arch"])})
+        seed = run["seed"] + len(run["segments"])
+    else:
+        cfg = config or RLConfig()
+        run = {"format": RUN_FORMAT, "schema_version": 1, "scenario": scenario.to_dict(),
+               "algo": algo, "mode": mode, "seed": seed, "config": asdict(cfg),
+               "env_kwargs": cfg.env_kwargs(scenario), "segments": [],
+               "total_timesteps": 0, "training_seconds": 0.0, "versions": _versions()}
+    os.makedirs(out, exist_ok=True)
+    save_scenario(scenario, os.path.join(out, "scenario.json"))
+    venv = VecMonitor(_make_vec_env(scenario, algo, mode, cfg))
+    monitor = os.path.join(out, "monitor.csv")
+    venv.results_writer = ResultsWriter(monitor, header={"scenario": scenario.name, "algo": algo,
+                                                         "mode": mode},
+                                        extra_keys=("final_goal_distance", "collision_steps"),
+                                        override_existing=not resume)
+    venv.info_keywords = ("final_goal_distance", "collision_steps")
+    norm_path = os.path.join(out, "vecnormalize.pkl")
+    if resume and cfg.normalize:
+        venv = VecNormalize.load(norm_path, venv)
+        venv.training = True
+    elif cfg.normalize:
+        venv = VecNormalize(venv, gamma=cfg.gamma)
+    if resume:
+        model = (PPO if algo == "ppo" else SAC).load(os.path.join(out, "model.zip"), env=venv,
+                                                     device="cpu")
+        model.set_random_seed(seed)
+    else:
+        model = _new_model(algo, venv, cfg, seed)
+    import torch
+
+    threads = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    before = model.num_timesteps
+    start = time.perf_counter()
+    try:
+        model.learn(timesteps, callback=_callback(timesteps, time_budget_s, progress),
+                    reset_num_timesteps=not resume)
+    finally:
+        torch.set_num_threads(threads)
+    seconds = time.perf_counter() - start
+    model.save(os.path.join(out, "model.zip"))
+    if cfg.normalize:
+        venv.save(norm_path)
+    venv.close()
+    run["segments"].append({"seed": seed, "timesteps": int(model.num_timesteps - before),
+                            "torch_threads": torch_threads,
+                            "requested_timesteps": timesteps, "seconds": seconds,
+                            "time_budget_s": time_budget_s, "resumed": bool(resume)})
+    run["total_timesteps"] = int(model.num_timesteps)
+    run["training_seconds"] = float(sum(s["seconds"] for s in run["segments"]))
+    _write_json(run_path, run)
+    plot_training_curve(monitor, os.path.join(out, "training_curve.png"),
+                        title=f"{algo.upper()} ({mode}) on {scenario.name}")
+    return run

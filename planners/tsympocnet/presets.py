@@ -1,0 +1,98 @@
+"""The named presets of TSympOCNet and the default preset of a scenario.
+
+- ``published-<scenario>``: the published hyper-parameters of ``ORIGINAL_CODE.md`` section 4.
+- ``fast``: the default of ``tsymp plan`` for small room swaps.
+- ``fast-maze``, ``fast-large``, ``fast-swarm3d``, ``fast-four_agents``: the defaults of the
+  maze, of large swarms, of the 3-D swarm and of the four-agent crossing (`docs/planner.md`).
+"""
+
+from __future__ import annotations
+
+from planners.tsympocnet.config import TSympOCNetConfig
+
+__all__ = ["LARGE_SWARM", "PRESETS", "default_preset", "preset", "preset_for_scenario"]
+
+_PUBLISHED_ROOM = TSympOCNetConfig()  # every default is the published room-swap setting
+
+PRESETS: dict[str, TSympOCNetConfig] = {
+    "published-room_swap": _PUBLISHED_ROOM,
+    "published-single_obstacle": _PUBLISHED_ROOM.replace(
+        activation="tanh", learning_rate=1e-3, eps0=1e-3, l0=1e-3, n1=0.8, n2=0.8),
+    "published-four_agents": _PUBLISHED_ROOM.replace(
+        activation="tanh", learning_rate=1e-3, eps0=1e-3, l0=1e-3, n1=0.8, n2=0.8, warmup=True),
+    "published-maze": _PUBLISHED_ROOM.replace(
+        n_modules=6, width=60, hidden=100, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
+        stages=50, adam_steps=300_000),
+    "published-swarm3d": _PUBLISHED_ROOM.replace(
+        n_modules=6, width=60, hidden=600, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
+        adam_steps=100_000, warmup=True),
+    # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see docs/planner.md.
+    "fast": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
+        lbfgs_steps=0, chunk=500),
+    # The maze (default of `tsymp plan --scenario maze`): starts from grid routes fitted
+    # by the network, then eps 1e-3 -> 6e-5 at l = 1e-3; see docs/readme_maze.md.
+    "fast-maze": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
+        n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
+    # Many drones (default from LARGE_SWARM drones): the network first fitted to the
+    # roundabout guess, the cut-off barrier summed over constraints, eps kept at 1e-4.
+    "fast-large": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=1.0,
+        lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
+        initial_guess="roundabout"),
+    # The 3-D swarm (default of `tsymp plan --scenario swarm3d`): the network first fitted
+    # to the prioritised slot guess (states and costates), then a gentler, decaying Adam;
+    # from the roundabout, fast-large drives drones through the boxes (docs/planner.md).
+    "fast-swarm3d": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=1500, learning_rate=3e-3, lr_decay=0.1, eps0=1e-4,
+        n1=1.0, lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
+        initial_guess="slots"),
+}
+# Four drones round the circle (default of `tsymp plan --scenario four_agents`): the
+# published four-agent hyper-parameters at half the steps, started from the roundabout
+# guess (the rotating class) instead of the warm-up, with the "sum" penalty, under which
+# the symmetric plan separates into four rotated single-drone problems; measured 5 of 5
+# seeds symmetric with the shooting validator agreeing (docs/readme_four_roundabout.md).
+PRESETS["fast-four_agents"] = PRESETS["published-four_agents"].scaled(0.5).replace(
+    warmup=False, initial_guess="roundabout", penalty="sum", penalty_cutoff=0.1)
+
+LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
+# Built-in scenarios with a default of their own (by their published preset).
+_FAST_OF_PUBLISHED = {"published-maze": "fast-maze", "published-four_agents": "fast-four_agents",
+                      "published-swarm3d": "fast-swarm3d"}
+
+
+def preset(name: str) -> TSympOCNetConfig:
+    """The named preset (see :data:`PRESETS`)."""
+    if name not in PRESETS:
+        raise ValueError(f"`preset` must be one of {sorted(PRESETS)}, got {name!r}")
+    return PRESETS[name]
+
+
+def preset_for_scenario(scenario_name: str) -> str | None:
+    """The published preset of a built-in scenario name (``room_swap_8`` -> room_swap)."""
+    for base in ("room_swap", "single_obstacle", "four_agents", "maze", "swarm3d"):
+        if scenario_name == base or scenario_name.startswith(base + "_"):
+            return f"published-{base}"
+    return None
+
+
+def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
+    """The preset ``tsymp plan`` (and ``plan_scenario``) uses without a preset or config.
+
+    "fast-maze" for the maze (from the straight-line start its paths end up through the
+    walls), "fast-swarm3d" for the 3-D swarm (from the roundabout, drones fly through the
+    boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
+    the room swap jams head-on in the middle and the published max penalty pushes one
+    pair per time sample), "fast-four_agents" for the four drones round the circle (from
+    the straight lines most seeds end in an asymmetric local optimum), "fast" for
+    everything else (``planners.pipeline.DEFAULT_PRESET``). The measurements behind each
+    are in ``docs/planner.md``.
+    """
+    published = preset_for_scenario(scenario_name)
+    if published in _FAST_OF_PUBLISHED:
+        return _FAST_OF_PUBLISHED[published]
+    if n_agents is not None and n_agents >= LARGE_SWARM:
+        return "fast-large"
+    return "fast"

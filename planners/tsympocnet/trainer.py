@@ -1,0 +1,389 @@
+"""Training: Adam stages with the (eps, l) schedule, an L-BFGS polish per stage, the warm-up.
+
+The run is a list of tasks (``ORIGINAL_CODE.md`` section 4): for each stage j a fresh
+Adam for ``adam_steps`` steps at (eps_j, l_j) (keeping the best-loss parameters,
+checked on a uniform time grid after every chunk of steps), then ``lbfgs_steps``
+iterations of ``optax.lbfgs`` on the loss at uniform times starting from the best
+parameters. With ``warmup`` the first-order problem w' = u is solved first (same
+schedule, its own network); its boundary velocities u(0), u(T) seed the Newtonian
+problem and move linearly to the scenario's over the stages (the last stage is the
+true problem). The published 2-D code never fired this loading; here it runs
+wherever ``warmup`` is set.
+
+Each chunk of steps is one ``jax.lax.scan`` inside one jitted call whose inputs keep
+their shapes and dtypes across steps, chunks and stages (stage data are traced
+arrays), so the program compiles once per optimizer. Between chunks the Python
+shell updates the progress bar, checks for NaNs, and writes checkpoints from which
+an interrupted run resumes to the same result.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from planners.problem import ControlProblem
+from planners.tsympocnet.checkpoint import (
+    CHECKPOINT_NAME,
+    load_checkpoint,
+    read_checkpoint_meta,
+    save_checkpoint,
+)
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.init_fit import initial_params
+from planners.tsympocnet.latent import LatentTrajectory, solve_latent
+from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_times
+
+__all__ = ["StageData", "TrainResult", "TrainState", "Trainer", "TrainingDivergedError",
+           "train", "warmup_problem"]
+
+
+class TrainingDivergedError(RuntimeError):
+    """The loss or its gradient became NaN or infinite."""
+
+
+class StageData(NamedTuple):
+    """Traced inputs of one stage: the latent solution and (eps, l)."""
+
+    latent: LatentTrajectory
+    eps: jax.Array
+    l: jax.Array
+
+
+class TrainState(NamedTuple):
+    """Runtime state of one task (an Adam stage or an L-BFGS polish)."""
+
+    params: Any
+    opt_state: Any
+    key: jax.Array
+    step: jax.Array
+    best_params: Any
+    best_loss: jax.Array
+    loss: jax.Array
+    h_min: jax.Array
+    finite: jax.Array
+
+
+class TrainResult(NamedTuple):
+    """Outcome of :func:`train`."""
+
+    params: Any
+    model: Model
+    problem: ControlProblem
+    data: StageData
+    history: list[dict[str, Any]]
+    iterations: int
+    runtime_s: float
+    warmup_velocities: list[Any] | None
+
+
+class Trainer:
+    """Compiled Adam and L-BFGS chunks of one model and problem (the stateful shell).
+
+    Args:
+        model: The trajectory model.
+        problem: The control problem (its Hamiltonian; the boundary is stage data).
+        config: The run's configuration.
+    """
+
+    def __init__(self, model: Model, problem: ControlProblem, config: TSympOCNetConfig):
+        self.model, self.problem, self.config = model, problem, config
+        self.dtype = jnp.dtype(config.dtype)
+        steps = max(config.adam_steps, config.warmup_adam_steps, 1)
+        lr = (config.learning_rate if config.lr_decay == 1.0 else
+              optax.cosine_decay_schedule(config.learning_rate, steps, alpha=config.lr_decay))
+        self.adam = optax.adam(lr)
+        self.lbfgs = optax.lbfgs()
+        self.adam_chunk_len = min(config.chunk, steps)
+        self.lbfgs_chunk_len = min(config.chunk, max(config.lbfgs_steps, 1))
+        self.eval_times = uniform_times(config.n_times, problem.horizon, self.dtype)
+        self.step = jax.jit(self._adam_step)
+        self.adam_chunk = jax.jit(self._adam_chunk)
+        self.lbfgs_chunk = jax.jit(self._lbfgs_chunk)
+        self.evaluate = jax.jit(self._evaluate)
+
+    # -- pure pieces ---------------------------------------------------------------
+    def _loss(self, params: Any, data: StageData, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+        return physics_loss(self.model, self.problem, params, data.latent, t, data.eps, data.l,
+                            self.config.boundary_weight)
+
+    def _evaluate(self, params: Any, data: StageData) -> tuple[jax.Array, jax.Array]:
+        return self._loss(params, data, self.eval_times)
+
+    def _adam_step(self, state: TrainState, data: StageData,
+                   active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
+        key, sub = jax.random.split(state.key)
+        t = sample_times(sub, self.config.n_times, self.problem.horizon, self.dtype)
+        (loss, h_min), grads = jax.value_and_grad(self._loss, has_aux=True)(state.params, data, t)
+        updates, opt_state = self.adam.update(grads, state.opt_state, state.params)
+        params = optax.apply_updates(state.params, updates)
+        ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
+        return _commit(state, ok, active, params, opt_state, key, loss, h_min), loss
+
+    def _lbfgs_step(self, state: TrainState, data: StageData,
+                    active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
+        def f(params: Any) -> jax.Array:
+            return self._loss(params, data, self.eval_times)[0]
+
+        value, grad = optax.value_and_grad_from_state(f)(state.params, state=state.opt_state)
+        updates, opt_state = self.lbfgs.update(grad, state.opt_state, state.params, value=value,
+                                               grad=grad, value_fn=f)
+        params = optax.apply_updates(state.params, updates)
+        ok = jnp.isfinite(value) & jnp.isfinite(optax.tree.norm(grad))
+        return _commit(state, ok, active, params, opt_state, state.key, value,
+                       state.h_min), value
+
+    def _chunk(self, step_fn: Callable, length: int, state: TrainState, data: StageData,
+               n_active: jax.Array) -> TrainState:
+        def body(st: TrainState, i: jax.Array) -> tuple[TrainState, jax.Array]:
+            active = i < n_active
+            st, loss = step_fn(st, data, active)
+            return st, jnp.where(active, loss, 0.0)
+
+        state, losses = jax.lax.scan(body, state, jnp.arange(length))
+        count = jnp.maximum(jnp.minimum(n_active, length), 1)
+        eval_loss, h_min = self._evaluate(state.params, data)
+        better = (eval_loss < state.best_loss) & jnp.isfinite(eval_loss)
+        best = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), state.params,
+                                      state.best_params)
+        return state._replace(best_params=best, best_loss=jnp.where(better, eval_loss,
+                                                                     state.best_loss),
+                              loss=jnp.sum(losses) / count, h_min=h_min,
+                              finite=state.finite & jnp.isfinite(eval_loss))
+
+    def _adam_chunk(self, state: TrainState, data: StageData, n_active: jax.Array) -> TrainState:
+        return self._chunk(self._adam_step, self.adam_chunk_len, state, data, n_active)
+
+    def _lbfgs_chunk(self, state: TrainState, data: StageData, n_active: jax.Array) -> TrainState:
+        return self._chunk(self._lbfgs_step, self.lbfgs_chunk_len, state, data, n_active)
+
+    # -- shell ---------------------------------------------------------------------
+    def init_state(self, params: Any, kind: str, key: jax.Array) -> TrainState:
+        """A fresh state for an "adam" or "lbfgs" task starting from `params`."""
+        opt = self.adam if kind == "adam" else self.lbfgs
+        z = jnp.zeros((), self.dtype)
+        return TrainState(params=params, opt_state=opt.init(params), key=key,
+                          step=jnp.zeros((), jnp.int32), best_params=params,
+                          best_loss=jnp.asarray(jnp.inf, self.dtype), loss=z,
+                          h_min=jnp.asarray(jnp.inf, self.dtype), finite=jnp.asarray(True))
+
+    def stage_data(self, problem: ControlProblem, eps: float, l: float) -> StageData:
+        """Stage inputs for `problem`'s boundary (same shapes for every stage)."""
+        latent = solve_latent(problem, self.config.latent_grid, self.dtype)
+        return StageData(latent, jnp.asarray(eps, self.dtype), jnp.asarray(l, self.dtype))
+
+
+def _commit(state: TrainState, ok: jax.Array, active: jax.Array | bool, params: Any,
+            opt_state: Any, key: jax.Array, loss: jax.Array, h_min: jax.Array) -> TrainState:
+    """The updated state if the step is `active` and `ok` (finite); else the old state.
+
+    A non-finite active step keeps the last finite parameters and clears ``finite``
+    (the NaN guard); an inactive step (past the end of a task in the last chunk)
+    changes nothing. One select per leaf.
+    """
+    take = ok & state.finite & active
+    pick = lambda a, b: jax.tree_util.tree_map(lambda u, v: jnp.where(take, u, v), a, b)  # noqa: E731
+    return state._replace(params=pick(params, state.params),
+                          opt_state=pick(opt_state, state.opt_state),
+                          key=jnp.where(active, key, state.key),
+                          step=state.step + jnp.asarray(active, jnp.int32),
+                          loss=jnp.where(active, loss, state.loss),
+                          h_min=jnp.where(active, h_min, state.h_min),
+                          finite=state.finite & (ok | ~jnp.asarray(active)))
+
+
+class _Task(NamedTuple):
+    phase: str  # "warmup" or "main"
+    stage: int
+    kind: str  # "adam" or "lbfgs"
+    steps: int
+
+
+def _tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[_Task]:
+    tasks = []
+    phases = (("warmup", config.warmup_adam_steps),) if with_warmup else ()
+    for phase, adam_steps in (*phases, ("main", config.adam_steps)):
+        for j in range(config.stages):
+            if adam_steps:
+                tasks.append(_Task(phase, j, "adam", adam_steps))
+            if config.lbfgs_steps:
+                tasks.append(_Task(phase, j, "lbfgs", config.lbfgs_steps))
+    return tasks
+
+
+def _stage_problem(problem: ControlProblem, stage: int, stages: int,
+                   warm: list[Any] | None) -> ControlProblem:
+    """The main problem with boundary velocities moved from the warm-up's towards the target."""
+    if warm is None:
+        return problem
+    frac = 1.0 - stage / (stages - 1) if stages > 1 else 0.0
+    half = problem.state_dim // 2
+    x0, xT = problem.x0.copy(), problem.xT.copy()
+    x0[half:] += frac * (np.asarray(warm[0]) - x0[half:])
+    xT[half:] += frac * (np.asarray(warm[1]) - xT[half:])
+    return problem.with_boundary(x0, xT)
+
+
+def train(problem: ControlProblem, config: TSympOCNetConfig,
+          model_fn: Callable[[ControlProblem, TSympOCNetConfig], Model], *, key: jax.Array,
+          init_params: Any = None, progress: bool = False, checkpoint_dir: str | None = None,
+          resume: bool = False, callback: Callable[[dict[str, Any]], None] | None = None
+          ) -> TrainResult:
+    """Trains `model_fn(problem, config)` on `problem` through every stage.
+
+    Args:
+        problem: The (second-order) control problem of the scenario.
+        config: Hyper-parameters.
+        model_fn: Builds the model (TSympOCNet or PINN) for a problem.
+        key: PRNG key (``jax.random.PRNGKey(seed)``).
+        init_params: Parameters to start the main phase from (warm start; skips the
+            warm-up).
+        progress: Show a tqdm progress bar with the loss and the least constraint value.
+        checkpoint_dir: Write ``checkpoint.npz`` there every ``checkpoint_every`` steps.
+        resume: Continue from the checkpoint in `checkpoint_dir` if there is one.
+        callback: Called with each history entry after every chunk (may raise to stop).
+
+    Raises:
+        TrainingDivergedError: If the loss or gradient becomes non-finite.
+        ValueError: If the checkpoint does not match this run.
+    """
+    if problem.first_order:
+        raise ValueError("`problem` must be the second-order problem; the warm-up one is "
+                         "built from it")
+    start = time.perf_counter()
+    ckpt = os.path.join(checkpoint_dir, CHECKPOINT_NAME) if checkpoint_dir else None
+    main_model = model_fn(problem, config)
+    resuming = bool(resume and ckpt and os.path.exists(ckpt))
+    if init_params is None and not resuming:
+        init_params = initial_params(problem, config, main_model,
+                                     key=jax.random.fold_in(key, 2_000))
+    with_warmup = config.warmup and init_params is None
+    tasks = _tasks(config, with_warmup)
+    trainers: dict[str, Trainer] = {"main": Trainer(main_model, problem, config)}
+    warm_problem = None
+    if with_warmup:
+        warm_problem = warmup_problem(problem)
+        trainers["warmup"] = Trainer(model_fn(warm_problem, config), warm_problem, config)
+    if init_params is not None:
+        _check_like(init_params, trainers["main"].model.init, "init_params")
+    schedule = config.schedule()
+    history: list[dict[str, Any]] = []
+    warm: list[Any] | None = None
+    params: Any = None
+    state: TrainState | None = None
+    first = 0
+    if resuming:
+        meta = read_checkpoint_meta(ckpt)
+        if meta.get("config") != config.to_dict() or meta.get("n_tasks") != len(tasks):
+            raise ValueError(f"{ckpt}: the checkpoint was written with another config; "
+                             f"delete it or run without --resume")
+        first, warm, history = meta["task"], meta["warmup_velocities"], meta["history"]
+        task = tasks[first]
+        tr = trainers[task.phase]
+        template = tr.init_state(model_fn(tr.problem, config).init(jax.random.PRNGKey(0)),
+                                 task.kind, jax.random.PRNGKey(0))
+        state, _ = load_checkpoint(ckpt, template)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=sum(t.steps for t in tasks), desc="tsympocnet", unit="step")
+        bar.update(sum(t.steps for t in tasks[:first]) + (int(state.step) if state else 0))
+    done_steps = sum(t.steps for t in tasks[:first]) + (int(state.step) if state else 0)
+    last_saved = done_steps
+    try:
+        for index in range(first, len(tasks)):
+            task = tasks[index]
+            tr = trainers[task.phase]
+            if state is None:
+                task_key = jax.random.fold_in(key, index)
+                if params is None:
+                    params = (init_params if task.phase == "main" and init_params is not None
+                              else tr.model.init(jax.random.fold_in(key, 1_000 + index)))
+                state = tr.init_state(params, task.kind, task_key)
+            eps, l = schedule[task.stage]
+            stage_problem = (tr.problem if task.phase == "warmup" else
+                             _stage_problem(problem, task.stage, config.stages, warm))
+            data = tr.stage_data(stage_problem, eps, l)
+            chunk, chunk_len = ((tr.adam_chunk, tr.adam_chunk_len) if task.kind == "adam"
+                                else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
+            while int(state.step) < task.steps:
+                before = int(state.step)
+                n_active = jnp.asarray(min(chunk_len, task.steps - before), jnp.int32)
+                state = chunk(state, data, n_active)
+                ran = int(state.step) - before
+                done_steps += ran
+                entry = {"phase": task.phase, "stage": task.stage, "kind": task.kind,
+                         "step": int(state.step), "loss": float(state.loss),
+                         "best_loss": float(state.best_loss), "h_min": float(state.h_min),
+                         "eps": eps, "l": l, "time_s": time.perf_counter() - start}
+                history.append(entry)
+                if not bool(state.finite):
+                    raise TrainingDivergedError(
+                        f"training diverged: the loss became NaN or infinite in the {task.phase} "
+                        f"phase, stage {task.stage} ({task.kind}), near step {int(state.step)}; "
+                        f"lower `learning_rate` (now {config.learning_rate}), use dtype "
+                        f"float64, or check the initial parameters")
+                if bar is not None:
+                    bar.update(ran)
+                    bar.set_postfix(stage=f"{task.phase[0]}{task.stage}",
+                                    loss=f"{entry['loss']:.3e}", h_min=f"{entry['h_min']:.2e}")
+                finished = int(state.step) >= task.steps
+                if ckpt and (done_steps - last_saved >= config.checkpoint_every or finished):
+                    save_checkpoint(ckpt, state, {
+                        "config": config.to_dict(), "n_tasks": len(tasks), "task": index,
+                        "warmup_velocities": warm, "history": history})
+                    last_saved = done_steps
+                if callback is not None:
+                    callback(entry)
+            params = state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
+            state = None
+            is_last_warm = (task.phase == "warmup" and
+                            (index + 1 == len(tasks) or tasks[index + 1].phase != "warmup"))
+            if is_last_warm:
+                warm = _boundary_velocities(tr, params)
+                params = None
+    finally:
+        if bar is not None:
+            bar.close()
+    main = trainers["main"]
+    eps, l = schedule[-1]
+    data = main.stage_data(_stage_problem(problem, config.stages - 1, config.stages, warm), eps, l)
+    iterations = sum(t.steps for t in tasks)
+    return TrainResult(params=params, model=main.model, problem=problem, data=data,
+                       history=history, iterations=iterations,
+                       runtime_s=time.perf_counter() - start, warmup_velocities=warm)
+
+
+def warmup_problem(problem: ControlProblem) -> ControlProblem:
+    """The first-order warm-up problem w' = u of a second-order `problem` (positions only)."""
+    half = problem.state_dim // 2
+    return ControlProblem(**{**problem.__dict__, "first_order": True,
+                             "x0": problem.x0[:half], "xT": problem.xT[:half]})
+
+
+def _check_like(params: Any, init: Callable[[jax.Array], Any], name: str) -> None:
+    """Raises ValueError unless `params` has the structure and shapes `init` produces."""
+    expected = jax.eval_shape(init, jax.random.PRNGKey(0))
+    got_leaves, got_def = jax.tree_util.tree_flatten(params)
+    exp_leaves, exp_def = jax.tree_util.tree_flatten(expected)
+    shapes = [tuple(np.shape(a)) for a in got_leaves]
+    if got_def != exp_def or shapes != [tuple(e.shape) for e in exp_leaves]:
+        raise ValueError(f"`{name}` must be parameters of the same model and problem size "
+                         f"(another method, config or number of drones?); expected leaf shapes "
+                         f"{[tuple(e.shape) for e in exp_leaves][:4]}..., got {shapes[:4]}...")
+
+
+def _boundary_velocities(trainer: Trainer, params: Any) -> list[list[float]]:
+    """u(0), u(T) = p(0), p(T) of the first-order solution (w' = u = p)."""
+    t = jnp.asarray([0.0, trainer.problem.horizon], trainer.dtype)
+    latent = trainer.stage_data(trainer.problem, 1.0, 1.0).latent
+    _, p, _, _ = trainer.model.trajectory(params, latent, t)
+    p = np.asarray(p, np.float64)
+    return [p[0].tolist(), p[1].tolist()]

@@ -1,0 +1,62 @@
+"""End to end: `tsymp plan` (a few hundred steps), the config file, and the example's quick mode."""
+
+import json
+
+import pytest
+from scripts import load_script
+
+from planners.cli import main
+from planners.plan import load_plan
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
+
+
+
+def _tiny_config(tmp_path, suffix=".json"):
+    fields = {"hidden": 8, "stages": 2, "adam_steps": 100, "lbfgs_steps": 0, "n_times": 24,
+              "latent_grid": 201, "chunk": 50}
+    path = tmp_path / f"tiny{suffix}"
+    if suffix == ".json":
+        path.write_text(json.dumps(fields))
+    else:
+        path.write_text("[tsympocnet]\n" + "\n".join(f"{k} = {v}" for k, v in fields.items()))
+    return path
+
+
+def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("TSYMP_JAX_CACHE", "0")  # keep the test process's JAX config untouched
+    out = tmp_path / "run"
+    code = main(["plan", "--scenario", "room_swap", "--agents", "4", "--config",
+                 str(_tiny_config(tmp_path, ".toml")), "--out", str(out), "--no-progress",
+                 "--seed", "2", "--margin", "0.005"])
+    assert code == 0
+    plan = load_plan(out / "plan.npz")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics == plan.meta["metrics"]
+    assert metrics["iterations"] == 200 and metrics["seed"] == 2
+    assert plan.meta["margin"] == 0.005 and plan.positions.shape == (1001, 4, 2)
+    assert plan.meta["config"]["hidden"] == 8 and plan.meta["preset"] is None  # a config file
+    out = capsys.readouterr().out
+    assert "min_pair_clearance" in out and "config " in out and "preset" not in out
+
+
+def test_tsymp_plan_errors(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("TSYMP_JAX_CACHE", "0")
+    assert main(["plan", "--scenario", "nowhere", "--out", str(tmp_path)]) == 2
+    assert "scenario must be a built-in name" in capsys.readouterr().err
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"hiden": 3}))
+    assert main(["plan", "--scenario", "room_swap", "--config", str(bad)]) == 2
+    assert "unknown config key(s) ['hiden']" in capsys.readouterr().err
+    bad.write_text(json.dumps({"stages": 0}))
+    assert main(["plan", "--scenario", "room_swap", "--config", str(bad)]) == 2
+    assert "`stages` must be an int >= 1, got 0" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["plan", "--scenario", "room_swap", "--method", "sympnet"])
+
+
+def test_example_quick_mode(tmp_path, capsys):
+    module = load_script("examples/plan_room_swap.py")
+    assert module.main(["--quick", "--agents", "4", "--out", str(tmp_path)]) == 0
+    assert "room_swap M=4" in capsys.readouterr().out
+    assert (tmp_path / "plan.npz").exists()

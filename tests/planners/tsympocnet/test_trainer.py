@@ -1,0 +1,156 @@
+"""Trainer: compiles once, solves the unconstrained LQR, resumes exactly, stops on NaN, warms up."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from planners.problem import ControlProblem
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.loss import tsympocnet_model
+from planners.tsympocnet.trainer import Trainer, TrainingDivergedError, train
+from tsymp_env.builtins import make_scenario
+from tsymp_env.scenario import Scenario
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
+
+TINY = TSympOCNetConfig(hidden=8, stages=2, adam_steps=40, lbfgs_steps=0, n_times=16,
+                        latent_grid=101, chunk=10, checkpoint_every=10, learning_rate=1e-3)
+
+
+def _free_scenario():
+    """One drone, no walls, no obstacles: no constraint at all, k = 0."""
+    return Scenario(name="free", dim=2, horizon=10.0, radius=0.02, starts=[[-0.5, 0.2]],
+                    goals=[[0.5, -0.3]], start_velocities=[[0.05, 0.0]])
+
+
+def test_second_step_and_chunk_do_not_recompile():
+    s = make_scenario("room_swap", n_agents=4)
+    prob = ControlProblem.from_scenario(s)
+    tr = Trainer(tsympocnet_model(prob, TINY), prob, TINY)
+    state = tr.init_state(tr.model.init(jax.random.PRNGKey(0)), "adam", jax.random.PRNGKey(1))
+    d1 = tr.stage_data(prob, 1e-5, 1e-3)
+    other = prob.with_boundary(prob.x0 + 0.01, prob.xT)  # a warm-up stage moves the boundary
+    d2 = tr.stage_data(other, 2e-5, 5e-4)
+    state, _ = tr.step(state, d1)
+    state, _ = tr.step(state, d2)
+    state, _ = tr.step(state, d1)
+    assert tr.step._cache_size() == 1
+    n = jnp.asarray(10, jnp.int32)
+    state = tr.adam_chunk(state, d1, n)
+    state = tr.adam_chunk(state, d2, jnp.asarray(3, jnp.int32))
+    assert tr.adam_chunk._cache_size() == 1
+    assert int(state.step) == 3 + 10 + 3
+
+
+@pytest.mark.slow  # the L-BFGS program takes 20-50 s to compile on 2 shared cores
+def test_unconstrained_plan_equals_analytic_lqr():
+    """No constraints, k = 0: the optimum is the latent LQR (cubic + start velocity) itself.
+
+    The network starts far from the identity (K scaled up), so training must bring it back.
+    """
+    s = _free_scenario()
+    prob = ControlProblem.from_scenario(s)
+    # T^4 amplifies costate residuals into position errors: polish with L-BFGS
+    cfg = TINY.replace(stages=1, adam_steps=200, lbfgs_steps=200, learning_rate=3e-3,
+                       chunk=100, n_times=32)
+    model = tsympocnet_model(prob, cfg)
+    init = model.init(jax.random.PRNGKey(0))
+    up = jnp.asarray([30.0, 0.0, 30.0, 0.0])[:, None]  # push the up (position) modules only
+    biases = init.mlp.biases[:-1] + (init.mlp.biases[-1] + up,)
+    init = init._replace(K=init.K * 30.0, b=init.b + 1.0, mlp=init.mlp._replace(biases=biases))
+    t = jnp.linspace(0.0, 10.0, 201)
+    lat = Trainer(model, prob, cfg.replace(latent_grid=201)).stage_data(prob, 1.0, 1.0).latent
+    traj = jax.jit(lambda p: model.trajectory(p, lat, t))
+    exact = np.asarray(lat.z)[:, :2]  # the latent LQR positions on the same 201 times
+    before = np.max(np.abs(np.asarray(traj(init)[0])[:, :2] - exact))
+    result = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(0), init_params=init)
+    after = np.max(np.abs(np.asarray(traj(result.params)[0])[:, :2] - exact))
+    assert before > 1e-2
+    assert after < before / 10 and after < 2e-3, (before, after)
+
+
+def test_resume_after_interruption_equals_uninterrupted(tmp_path):
+    s = make_scenario("room_swap", n_agents=4)
+    prob = ControlProblem.from_scenario(s)
+    full = train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5))
+
+    class Stop(Exception):
+        pass
+
+    calls = []
+
+    def interrupt(entry):
+        calls.append(entry)
+        if len(calls) == 6:  # inside the second stage
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5),
+              checkpoint_dir=str(tmp_path), callback=interrupt)
+    assert (tmp_path / "checkpoint.npz").exists()
+    resumed = train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5),
+                    checkpoint_dir=str(tmp_path), resume=True)
+    for a, b in zip(jax.tree_util.tree_leaves(full.params),
+                    jax.tree_util.tree_leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
+    # a checkpoint of another config is refused
+    with pytest.raises(ValueError, match="another config"):
+        train(prob, TINY.replace(learning_rate=2e-3), tsympocnet_model,
+              key=jax.random.PRNGKey(5), checkpoint_dir=str(tmp_path), resume=True)
+
+
+def test_nan_guard_stops_with_message():
+    s = make_scenario("room_swap", n_agents=4)
+    prob = ControlProblem.from_scenario(s)
+    init = tsympocnet_model(prob, TINY).init(jax.random.PRNGKey(0))
+    init = init._replace(b=init.b.at[0, 0].set(jnp.nan))
+    with pytest.raises(TrainingDivergedError, match="diverged.*NaN or infinite.*learning_rate"):
+        train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(0), init_params=init)
+
+
+def test_init_params_of_another_size_rejected():
+    prob4 = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    prob8 = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=8))
+    init = tsympocnet_model(prob8, TINY).init(jax.random.PRNGKey(0))
+    with pytest.raises(ValueError, match="init_params"):
+        train(prob4, TINY, tsympocnet_model, key=jax.random.PRNGKey(0), init_params=init)
+
+
+def test_warmup_runs_and_seeds_boundary_velocities():
+    s = make_scenario("four_agents")
+    prob = ControlProblem.from_scenario(s)
+    cfg = TINY.replace(warmup=True, warmup_steps=20, stages=3, adam_steps=10)
+    result = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(0))
+    phases = [h["phase"] for h in result.history]
+    assert phases.count("warmup") == 3 * 2 and phases[-1] == "main"
+    v0, vT = (np.asarray(v) for v in result.warmup_velocities)
+    # the first-order solution heads from each corner towards the opposite one
+    direction = (s.goals - s.starts).ravel()
+    assert np.all(v0 * direction > 0) and np.all(vT * direction > 0)
+    # the last stage is the true problem: zero end velocities
+    np.testing.assert_allclose(np.asarray(result.data.latent.x0)[8:], 0.0)
+
+
+@pytest.mark.slow  # compiles the L-BFGS program
+def test_resume_inside_lbfgs_polish_equals_uninterrupted(tmp_path):
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    cfg = TINY.replace(stages=1, adam_steps=20, lbfgs_steps=20)
+    full = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1))
+
+    class Stop(Exception):
+        pass
+
+    def interrupt(entry):
+        if entry["kind"] == "lbfgs" and entry["step"] == 10:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
+              checkpoint_dir=str(tmp_path), callback=interrupt)
+    resumed = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
+                    checkpoint_dir=str(tmp_path), resume=True)
+    for a, b in zip(jax.tree_util.tree_leaves(full.params),
+                    jax.tree_util.tree_leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
