@@ -81,61 +81,68 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
     ## Description
 
     M drones (agents ``drone_0 ... drone_{M-1}``) of radius C_d move in 2-D or 3-D
-    according to a :class:`~tsymp_env.scenario.Scenario` (a built-in such as
+    according to a [`Scenario`][tsymp_env.scenario.Scenario] (a built-in such as
     ``"room_swap"``, ``"maze"`` or ``"swarm3d"``, or a JSON file). Each drone has a
     position w and a velocity v with dynamics w' = v, v' = u + wind + noise - k v|v|
     (|v| componentwise), integrated by RK4 over a zero-order-hold control
-    (:func:`tsymp_env.dynamics.rk4_step`). Collisions with other drones, obstacles
-    and walls are checked with the signed clearances of :mod:`tsymp_env.geometry`,
-    the same functions the planners use as constraints. Drones do not bounce: a
-    collision is penalised (and, with ``on_collision="terminate"``, ends that drone's
-    episode), so a planner's controls apply unchanged.
+    ([`rk4_step`][tsymp_env.dynamics.rk4_step]). Collisions with other drones,
+    obstacles and walls are checked with the signed clearances of
+    [`tsymp_env.geometry`][tsymp_env.geometry], the same functions the planners use as
+    constraints. Drones do not bounce: a collision is penalised (and, with
+    ``on_collision="terminate"``, ends that drone's episode), so a planner's controls
+    apply unchanged.
 
     One jitted call per step computes physics, observations and rewards together
-    (:meth:`tsymp_env.core.SwarmCore.step`); the same pure step runs batched in
-    :mod:`tsymp_env.batch`.
+    ([`SwarmCore.step`][tsymp_env.core.SwarmCore.step]); the same pure step runs
+    batched in [`tsymp_env.batch`][tsymp_env.batch].
 
     ## Action Space
 
     Per agent ``Box(-a_max, a_max, (dim,), float32)`` with a_max the scenario's
-    ``max_acceleration``: the commanded acceleration u in physical units. Finite
-    out-of-range actions are clipped to the box; NaN or inf actions, wrong shapes,
-    unknown or departed agents and missing live agents raise.
+    ``max_acceleration``:
+
+    | index range | action |
+    |---|---|
+    | ``[0, d)`` | commanded acceleration u, physical units |
+
+    Finite out-of-range actions are clipped to the box; NaN or inf actions, wrong
+    shapes, unknown or departed agents and missing live agents raise (``ValueError``,
+    ``KeyError``).
 
     ## Observation Space
 
     Per agent ``Box(low, high, (obs_dim,), float32)``, obs_dim = 4 d + 2 + 2 d K
     (d = dim, K = ``neighbours``); 2-D with K = 4: 26, 3-D with K = 4: 38.
 
-    =================================  ==================================================
-    index range                        observation
-    =================================  ==================================================
-    ``[0, d)``                         own position w_i
-    ``[d, 2d)``                        own velocity v_i
-    ``[2d, 3d)``                       goal minus position g_i - w_i
-    ``[3d]``                           time remaining over horizon (T - t) / T
-    ``[3d+1+2dk, 3d+1+2dk+d)``         k-th nearest live drone's position minus own
-    ``[3d+1+2dk+d, 3d+1+2d(k+1))``     k-th nearest live drone's velocity minus own
-    ``[3d+1+2dK]``                     clearance to the nearest obstacle or wall
-    ``[3d+2+2dK, 4d+2+2dK)``           unit direction towards that obstacle or wall
-    =================================  ==================================================
+    | index range | observation |
+    |---|---|
+    | ``[0, d)`` | own position w_i |
+    | ``[d, 2d)`` | own velocity v_i |
+    | ``[2d, 3d)`` | goal minus position g_i - w_i |
+    | ``[3d]`` | time remaining over horizon (T - t) / T |
+    | ``[3d+1+2dk, 3d+1+2dk+d)`` | k-th nearest live drone's position minus own |
+    | ``[3d+1+2dk+d, 3d+1+2d(k+1))`` | k-th nearest live drone's velocity minus own |
+    | ``[3d+1+2dK]`` | signed clearance to the nearest obstacle or wall |
+    | ``[3d+2+2dK, 4d+2+2dK)`` | unit direction towards that obstacle or wall |
 
     Neighbours k = 0 .. K-1 are sorted nearest first and zero-padded when fewer than K
     other drones are alive. The bounds are finite and derived from the scenario
     (speed <= |v_0| + (a_max + |wind| + 10 noise std) t_end, positions accordingly);
     entries are clipped to them, so a clearance of +inf (no obstacle and no wall)
     reads as the upper bound and the direction is zero. Each step returns fresh
-    arrays.
+    arrays. The first 3 d + 1 entries of all drones together hold the exact global
+    state and the time, which is what the plan policies read.
 
-    ``state()`` is the global state, float64 of size 2 M d + 1:
+    ## State
 
-    =====================  ===============================================
-    index range            state
-    =====================  ===============================================
-    ``[0, M d)``           positions, agent-major (w_0, w_1, ...)
-    ``[M d, 2 M d)``       velocities, agent-major
-    ``[2 M d]``            time t
-    =====================  ===============================================
+    ``state()`` is the global state, float64 of size 2 M d + 1 (also ``positions``
+    and ``velocities`` as copies, ``time``, ``dt``, ``n_steps``):
+
+    | index range | state |
+    |---|---|
+    | ``[0, M d)`` | positions, agent-major (w_0, w_1, ...) |
+    | ``[M d, 2 M d)`` | velocities, agent-major |
+    | ``[2 M d]`` | time t |
 
     ## Rewards
 
@@ -145,6 +152,13 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             - collision_penalty * [clearance < 0]
             - [last step] * (terminal_position_weight * |w - g|^2
                              + terminal_velocity_weight * |v - v_g|^2)
+
+    | term | when | weight (default) |
+    |---|---|---|
+    | running cost | every step | ``control_weight`` (1.0) |
+    | collision | clearance < 0 after the step | ``collision_penalty`` (1.0 per step) |
+    | terminal position error squared | last step | ``terminal_position_weight`` (10.0) |
+    | terminal velocity error squared | last step | ``terminal_velocity_weight`` (1.0) |
 
     with c the scenario's ``velocity_cost`` and the clearance the smallest signed
     clearance to any live drone, obstacle or wall after the step. An agent's last step
@@ -176,8 +190,8 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
 
     ## Arguments
 
-    - ``scenario``: a :class:`Scenario`, a built-in name or a JSON file path
-      (passed to :func:`tsymp_env.make_scenario`).
+    - ``scenario``: a [`Scenario`][tsymp_env.scenario.Scenario], a built-in name or a
+      JSON file path (passed to [`make_scenario`][tsymp_env.builtins.make_scenario]).
     - ``dt``: step length, default T / 200; must divide T.
     - ``n_substeps``: RK4 substeps per step (default 1).
     - ``render_mode``: ``None``, ``"human"`` or ``"rgb_array"``.
