@@ -53,3 +53,7 @@ plugins:
             show_signature_annotations: true
             heading_level: 2
             filters: ["!^_"]
+
+validation:
+  links:
+    anchors: warn
