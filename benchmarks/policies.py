@@ -32,10 +32,11 @@ from typing import Any
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.plan import Plan, load_plan, save_plan
 from planners.policies.reference import SAMPLINGS
-from planners.policies.replanners import make_replanner
+from planners.policies.replanners import REPLANNERS, make_replanner
 from planners.policies.replanning import ReplanningPolicy
 from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
+from planners.registry import make_planner
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -51,27 +52,21 @@ def get_plan(name: str, scenario: Scenario, args: argparse.Namespace) -> tuple[P
         if os.path.exists(path):
             return load_plan(path), None, path
     start = time.perf_counter()
-    params = None
     if args.planner == "ipopt":
-        from planners.baselines.collocation.planner import solve_collocation
-
-        plan = solve_collocation(scenario, n_intervals=100, margin=args.margin,
-                                 time_limit=args.plan_time_limit)
+        options = {"n_intervals": 100, "time_limit": args.plan_time_limit}
     else:
-        from planners.pipeline import plan_scenario
         from planners.tsympocnet.presets import preset
 
         config = preset(args.preset)
-        if args.quick:
-            config = config.scaled(0.05)
-        result = plan_scenario(scenario, config=config, margin=args.margin)
-        plan, params = result.plan, result.params
+        options = {"config": config.scaled(0.05) if args.quick else config}
+    plan, warm = make_planner(args.planner, margin=args.margin, **options).plan(scenario)
+    params = warm if args.planner == "tsympocnet" else None  # the network's parameters
     path = os.path.join(args.out, "plans", name, "plan.npz")
     os.makedirs(os.path.dirname(path), exist_ok=True)
     save_plan(plan, path)
     print(f"planned {name} with {args.planner} in {time.perf_counter() - start:.0f} s "
           f"(margin {args.margin}): planned min clearance "
-          f"{plan.meta['metrics'].get('min_clearance')}", flush=True)
+          f"{plan.meta.metric('min_clearance')}", flush=True)
     return plan, params, path
 
 
@@ -102,7 +97,7 @@ def sampling_study(scenario: Scenario, plan: Plan) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--plan-dir", default=None, help="read DIR/<scenario>/plan.npz")
-    parser.add_argument("--planner", choices=("tsympocnet", "ipopt"), default="tsympocnet",
+    parser.add_argument("--planner", choices=REPLANNERS, default="tsympocnet",
                         help="computes the plans missing from --plan-dir")
     parser.add_argument("--preset", default="fast", help="TSympOCNet preset")
     parser.add_argument("--margin", type=float, default=0.005,
@@ -116,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--replan-episodes", type=int, default=None,
                         help="episodes for the re-planning policy (default --episodes)")
-    parser.add_argument("--replanner", choices=("tsympocnet", "ipopt"), default="ipopt",
+    parser.add_argument("--replanner", choices=REPLANNERS, default="ipopt",
                         help="planner of the re-planning policy (default ipopt: about 1 s "
                              "per re-plan here; tsympocnet takes tens of seconds on 2 CPUs)")
     parser.add_argument("--replan-steps", type=int, default=300,
@@ -149,8 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         scenario = SCENARIOS[name]()
         plan, params, source = get_plan(name, scenario, args)
         entry: dict[str, Any] = {"plan": source, "plan_margin": plan.margin,
-                                 "plan_planner": plan.meta.get("planner"),
-                                 "plan_metrics": plan.meta.get("metrics"),
+                                 "plan_planner": plan.meta.planner,
+                                 "plan_metrics": plan.meta.metrics,
                                  "sampling": sampling_study(scenario, plan), "runs": {}}
         for condition, disturbance in conditions.items():
             for kind in args.policies:

@@ -172,11 +172,10 @@ def run_plan(scenario: Any, method: str, cfg: TSympOCNetConfig, seed: int,
 
 
 def metrics_row(plan: Any, wall: float) -> dict[str, Any]:
-    m = plan.meta["metrics"]
     keys = ("cost", "cost_true", "cost_costate", "min_pair_clearance", "min_obstacle_clearance",
             "min_wall_clearance", "terminal_error", "hamiltonian_residual", "runtime_s",
             "iterations")
-    row = {k: m.get(k) for k in keys}
+    row = {k: plan.meta.metric(k) for k in keys}
     row["wall_s"] = wall
     return row
 
@@ -203,7 +202,7 @@ def warmup_symmetry(plan: Any) -> float | None:
     The first-order warm-up fixes the Newtonian problem's first boundary velocities, so
     a symmetric rotating warm-up is what steers the main phase to the symmetric solution.
     """
-    warm = plan.meta.get("warmup_velocities")
+    warm = plan.meta.warmup_velocities
     if not warm:
         return None
     return velocity_symmetry_error(np.reshape(warm, (2, 4, 2)))  # (t = 0, T), drones, xy

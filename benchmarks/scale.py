@@ -32,14 +32,30 @@ from typing import Any
 
 import numpy as np
 
+from planners.registry import PLANNERS
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
 SCENARIOS = ("room_swap_8", "room_swap_16", "room_swap_32", "room_swap_64", "room_swap_128",
              "maze", "swarm3d")
-METHODS = ("ipopt", "ipopt-slots", "tsympocnet", "pinn")  # ipopt-slots: from the slot guess
+# Variants of a registered method: (registry name, its options).
+VARIANTS = {"ipopt-slots": ("ipopt", {"guess": "slots"})}  # IPOPT from the slot guess
+# The registry's methods, each followed by its variants, the IPOPT baseline first.
+METHODS = tuple(n for base in sorted(PLANNERS, key=lambda name: name != "ipopt")
+                for n in (base, *(v for v, (b, _) in VARIANTS.items() if b == base)))
 # Targets of issue 4 (published-style cost L, runtime in s on this machine).
 TARGETS = {"room_swap_8": (0.072, 120), "room_swap_16": (0.145, 150),
            "room_swap_32": (0.25, 300), "room_swap_64": (0.95, 600), "maze": (0.104, None)}
+
+
+def planner_of(method: str, seed: int, time_limit: float, preset: str | None) -> Any:
+    """The registry's planner behind a benchmark method name (a registered name or variant)."""
+    from planners.registry import make_planner
+
+    base, options = VARIANTS.get(method, (method, {}))
+    if base == "ipopt":
+        return make_planner(base, seed=seed, time_limit=time_limit, **options)
+    return make_planner(base, preset=preset, seed=seed, **options)
 
 
 def make(name: str) -> Any:
@@ -66,15 +82,7 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
     """
     scenario = make(scenario_name)
     started = time.perf_counter()
-    if method.startswith("ipopt"):
-        from planners.baselines.collocation.planner import solve_collocation
-
-        guess = "slots" if method == "ipopt-slots" else "auto"
-        plan = solve_collocation(scenario, seed=seed, time_limit=time_limit, guess=guess)
-    else:
-        from planners.pipeline import plan_scenario
-
-        plan = plan_scenario(scenario, method=method, preset=preset, seed=seed).plan
+    plan, _ = planner_of(method, seed, time_limit, preset).plan(scenario)
     wall = time.perf_counter() - started
     if plans_dir:
         from planners.plan import save_plan
@@ -85,17 +93,17 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
         save_plan(plan, stem + ".npz")
         save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
                             max_frames=60, size=320)
-    m = plan.meta["metrics"]
+    meta = plan.meta
     return {"method": method, "scenario": scenario_name, "seed": seed,
-            "preset": plan.meta.get("preset", preset),
-            "n_agents": scenario.n_agents, "cost": m["cost"], "cost_true": m["cost_true"],
-            "bound": straight_line_bound(scenario),
-            "min_pair_clearance": m.get("min_pair_clearance"),
-            "min_obstacle_clearance": m.get("min_obstacle_clearance"),
-            "min_wall_clearance": m.get("min_wall_clearance"),
-            "runtime_s": float(m.get("runtime_s", wall)), "wall_s": wall,
-            "steps": m.get("iterations", m.get("steps")),
-            "status": str(m.get("status", "done")), "converged": m.get("converged")}
+            "preset": preset if meta.preset is None else meta.preset,
+            "n_agents": scenario.n_agents, "cost": meta.metric("cost"),
+            "cost_true": meta.metric("cost_true"), "bound": straight_line_bound(scenario),
+            "min_pair_clearance": meta.metric("min_pair_clearance"),
+            "min_obstacle_clearance": meta.metric("min_obstacle_clearance"),
+            "min_wall_clearance": meta.metric("min_wall_clearance"),
+            "runtime_s": float(meta.metric("runtime_s", wall)), "wall_s": wall,
+            "steps": meta.metric("iterations", meta.metric("steps")),
+            "status": str(meta.metric("status", "done")), "converged": meta.metric("converged")}
 
 
 def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,

@@ -33,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
     path = os.path.join(args.out, "plan.npz")
     save_plan(result.plan, path)
     plan = load_plan(path)  # validated round trip
-    m = plan.meta["metrics"]
+    m = plan.meta.metrics
     print(f"room_swap M={scenario.n_agents}: cost {m['cost']:.4f} (true {m['cost_true']:.4f}), "
           f"D {m['min_pair_clearance']:.2e}, wall {m['min_wall_clearance']:.2e}, "
           f"{m['runtime_s']:.1f} s, {m['iterations']} iterations -> {path}")

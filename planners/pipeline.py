@@ -17,11 +17,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from planners.baselines.pinn import pinn_model
-from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan, validate_plan
+from planners.plan import Plan, PlanMeta, validate_plan
 from planners.problem import ControlProblem
+from planners.registry import PLANNERS, TSympOCNetOptions, make_options
 from planners.tsympocnet.config import TSympOCNetConfig
-from planners.tsympocnet.loss import hamiltonian_residuals, tsympocnet_model, uniform_times
+from planners.tsympocnet.loss import hamiltonian_residuals, uniform_times
 from planners.tsympocnet.presets import default_preset
 from planners.tsympocnet.presets import preset as get_preset
 from planners.tsympocnet.trainer import TrainResult, train
@@ -32,7 +32,8 @@ from tsymp_env.scenario import Scenario
 __all__ = ["DEFAULT_PRESET", "METHODS", "PlanResult", "TSympOCNetPlanner", "plan_metrics",
            "plan_scenario", "resolve_config"]
 
-METHODS = {"tsympocnet": tsympocnet_model, "pinn": pinn_model}
+# The registry's methods that this pipeline trains, with their network models.
+METHODS = {name: spec.model for name, spec in PLANNERS.items() if spec.model is not None}
 DEFAULT_PRESET = "fast"
 
 
@@ -147,12 +148,9 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
     """
     if method not in METHODS:
         raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
-    if isinstance(n_times, bool) or not isinstance(n_times, (int, np.integer)) or n_times < 3:
-        raise ValueError(f"`n_times` must be an int >= 3, got {n_times!r}")
-    if resume and not checkpoint_dir:
-        raise ValueError("`resume=True` needs a `checkpoint_dir`")
+    # One place checks the options: the registry's options type of this method.
+    TSympOCNetOptions(config=config, preset=preset, seed=seed, margin=margin, n_times=n_times,
+                      progress=progress, checkpoint_dir=checkpoint_dir, resume=resume)
     if not isinstance(scenario, Scenario):
         scenario = make_scenario(scenario)
     if config is None and preset is None:
@@ -167,41 +165,52 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
     metrics = plan_metrics(scenario, times, pos, vel, ctrl, hamiltonian_residual=residual,
                            runtime_s=result.runtime_s, iterations=result.iterations, seed=seed)
     eps, l = cfg.schedule()[-1]
-    meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
-            "scenario": scenario.to_dict(), "planner": method, "config": cfg.to_dict(),
-            "preset": None if config is not None else preset,
-            "metrics": metrics, "margin": float(margin), "eps": eps, "l": l,
-            "seed": int(seed), "warmup_velocities": result.warmup_velocities}
+    meta = PlanMeta(scenario=scenario.to_dict(), planner=method, config=cfg.to_dict(),
+                    preset=None if config is not None else preset, metrics=metrics,
+                    margin=float(margin), eps=eps, l=l, seed=int(seed),
+                    warmup_velocities=result.warmup_velocities)
     plan = validate_plan(Plan(times, pos, vel, ctrl, cost, meta), "plan_scenario")
     return PlanResult(plan=plan, params=result.params, history=result.history)
 
 
 class TSympOCNetPlanner:
-    """The planner protocol of re-planning policies: ``plan(scenario, warm_start)``.
+    """The network planners of the registry ("tsympocnet", "pinn") behind the planner protocol.
+
+    ``make_planner("tsympocnet", **options)`` builds one; so does this constructor.
 
     Args:
-        config: Hyper-parameters (default: each scenario's default preset, as
-            :func:`plan_scenario` picks it).
+        config: Hyper-parameters (default: the `preset` option, else each scenario's
+            default preset, as :func:`plan_scenario` picks it).
         method: "tsympocnet" or "pinn".
-        seed: PRNG seed.
-        margin: Safety margin added to the drones' radius.
+        **options: The other fields of :class:`planners.registry.TSympOCNetOptions`
+            (``preset``, ``seed``, ``margin``, ``n_times``, ``progress``, ...).
+
+    Raises:
+        ValueError: On an unknown method, an unknown option or a bad option value.
     """
 
     def __init__(self, config: TSympOCNetConfig | None = None, *, method: str = "tsympocnet",
-                 seed: int = 0, margin: float = 0.0):
+                 **options: Any):
         if method not in METHODS:
             raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
-        if not margin >= 0:
-            raise ValueError(f"`margin` must be >= 0, got {margin!r}")
-        self.config = None if config is None else resolve_config(config)
-        self.method, self.seed, self.margin = method, int(seed), float(margin)
+        self.method = method
+        self.options: TSympOCNetOptions = make_options(
+            TSympOCNetOptions, {"config": config, **options}, planner=method)
+
+    @property
+    def config(self) -> TSympOCNetConfig | None:
+        """The explicit hyper-parameters, or None for the preset or scenario default."""
+        return self.options.config
 
     def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:
         """Plans `scenario`, optionally from the parameters of an earlier plan.
 
         Returns:
-            (plan, warm_start for the next call).
+            (plan, warm_start for the next call): the trained network parameters.
         """
-        result = plan_scenario(scenario, method=self.method, config=self.config, seed=self.seed,
-                               margin=self.margin, init_params=warm_start)
+        o = self.options
+        result = plan_scenario(scenario, method=self.method, config=o.config, preset=o.preset,
+                               seed=o.seed, margin=o.margin, init_params=warm_start,
+                               n_times=o.n_times, progress=o.progress,
+                               checkpoint_dir=o.checkpoint_dir, resume=o.resume)
         return result.plan, result.params

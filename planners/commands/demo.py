@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from planners.commands import require_gif_writer
 from planners.commands.plan import (
     add_plan_arguments,
     build_config,
@@ -12,7 +13,7 @@ from planners.commands.plan import (
     print_metrics,
     write_outputs,
 )
-from planners.pipeline import plan_scenario
+from planners.registry import make_planner
 from tsymp_env.builtins import make_scenario
 
 __all__ = ["register", "run"]
@@ -30,15 +31,17 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_gif_writer()
     enable_compile_cache()
     scenario = make_scenario("room_swap", n_agents=args.agents)
     config, name = build_config(args)
-    result = plan_scenario(scenario, config=config, seed=args.seed, margin=args.margin,
+    planner = make_planner("tsympocnet", config=config, seed=args.seed, margin=args.margin,
                            progress=not args.no_progress)
-    result.plan.meta["preset"] = name
-    paths = write_outputs(result, args.out, gif=True)
+    plan, _ = planner.plan(scenario)
+    plan = plan._replace(meta=plan.meta.replace(preset=name))
+    paths = write_outputs(plan, args.out, gif=True)
     print(f"demo: room_swap with {scenario.n_agents} drones, {describe_config(name, args)}:")
-    print_metrics(result.plan.meta["metrics"])
+    print_metrics(plan.meta)
     for path in paths.values():
         print(f"wrote {path}")
     return 0

@@ -1,4 +1,9 @@
-"""``tsymp plan``: plan a scenario with TSympOCNet (or the PINN), save plan.npz and metrics.json."""
+"""``tsymp plan``: plan a scenario with a registered method, save plan.npz and metrics.json.
+
+The ``--method`` choices are the names of :data:`planners.registry.PLANNERS`; each
+command-line option goes to the methods whose options type has the field of that name,
+and an option the chosen method does not take is refused.
+"""
 
 from __future__ import annotations
 
@@ -7,13 +12,17 @@ import json
 import os
 from typing import Any
 
-from planners.pipeline import DEFAULT_PRESET, METHODS, PlanResult, plan_scenario
-from planners.plan import save_plan
+from planners.commands import require_gif_writer
+from planners.extras import require_extra
+from planners.pipeline import DEFAULT_PRESET, PlanResult
+from planners.plan import Plan, PlanMeta, save_plan
+from planners.registry import PLANNERS, make_planner, option_names
 from planners.tsympocnet.config import load_config
 from planners.tsympocnet.presets import LARGE_SWARM, PRESETS, default_preset, preset
 from tsymp_env.builtins import make_scenario
 
-__all__ = ["add_plan_arguments", "enable_compile_cache", "register", "run", "write_outputs"]
+__all__ = ["add_plan_arguments", "enable_compile_cache", "planner_options", "register", "run",
+           "write_outputs"]
 
 
 def enable_compile_cache() -> None:
@@ -53,15 +62,20 @@ def add_plan_arguments(parser: argparse.ArgumentParser) -> None:
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "plan", help="plan a scenario with TSympOCNet or the PINN baseline",
-        description="Train TSympOCNet (or the PINN) on a scenario and write DIR/plan.npz and "
-                    "DIR/metrics.json (and DIR/plan.gif with --gif).")
+        "plan", help="plan a scenario with TSympOCNet, the PINN or the IPOPT baseline",
+        description="Plan a scenario with TSympOCNet (or the PINN, or IPOPT) and write "
+                    "DIR/plan.npz and DIR/metrics.json (and DIR/plan.gif with --gif).")
     parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
                         help="built-in scenario name (see `tsymp scenarios`) or JSON file")
     parser.add_argument("--agents", type=int, default=None, metavar="M",
                         help="number of drones (room_swap only)")
     parser.add_argument("--drag", type=float, default=None, metavar="K", help="drag coefficient")
-    parser.add_argument("--method", choices=sorted(METHODS), default="tsympocnet")
+    parser.add_argument("--method", choices=sorted(PLANNERS), default="tsympocnet",
+                        help="; ".join(f"{name}: {spec.summary}" + (
+                            f" (extra {spec.extra!r})" if spec.extra else "")
+                            for name, spec in PLANNERS.items()))
+    parser.add_argument("--time-limit", type=float, default=None, metavar="S",
+                        help="wall-clock limit in seconds (ipopt)")
     parser.add_argument("--out", default="runs/plan", metavar="DIR", help="output directory")
     parser.add_argument("--checkpoint", action="store_true",
                         help="write DIR/checkpoint.npz during training")
@@ -96,45 +110,80 @@ def describe_config(name: str | None, args: argparse.Namespace) -> str:
     return f"preset {name}" if name is not None else f"config {args.config}"
 
 
-def write_outputs(result: PlanResult, out: str, gif: bool) -> dict[str, str]:
-    """Writes plan.npz, metrics.json (and plan.gif); returns the paths."""
+def planner_options(args: argparse.Namespace, scenario_name: str | None = None,
+                    n_agents: int | None = None) -> tuple[dict[str, Any], str | None]:
+    """The options of ``make_planner(args.method, ...)`` and the preset name, from `args`.
+
+    Raises:
+        ValueError: If an option was given that the method does not take.
+    """
+    accepted = set(option_names(args.method))
+    given = {"--preset": args.preset, "--config": args.config,
+             "--steps-scale": args.steps_scale, "--checkpoint": args.checkpoint or None,
+             "--resume": args.resume or None, "--time-limit": args.time_limit}
+    needs = {"--preset": "config", "--config": "config", "--steps-scale": "config",
+             "--checkpoint": "checkpoint_dir", "--resume": "resume", "--time-limit": "time_limit"}
+    refused = [flag for flag, value in given.items() if value is not None
+               and needs[flag] not in accepted]
+    if refused:
+        raise ValueError(f"--method {args.method} does not take {', '.join(refused)}")
+    options: dict[str, Any] = {"seed": args.seed, "margin": args.margin}
+    name = None
+    if "config" in accepted:
+        options["config"], name = build_config(args, scenario_name, n_agents)
+    if "progress" in accepted:
+        options["progress"] = not args.no_progress
+    if args.checkpoint or args.resume:
+        options["checkpoint_dir"], options["resume"] = args.out, args.resume
+    if args.time_limit is not None:
+        options["time_limit"] = args.time_limit
+    return options, name
+
+
+def write_outputs(result: PlanResult | Plan, out: str, gif: bool) -> dict[str, str]:
+    """Writes plan.npz, metrics.json (and plan.gif) of a plan or plan result; returns the paths."""
+    plan = result.plan if isinstance(result, PlanResult) else result
     os.makedirs(out, exist_ok=True)
     paths = {"plan": os.path.join(out, "plan.npz"), "metrics": os.path.join(out, "metrics.json")}
-    save_plan(result.plan, paths["plan"])
+    save_plan(plan, paths["plan"])
     with open(paths["metrics"], "w", encoding="utf-8") as f:
-        json.dump(result.plan.meta["metrics"], f, indent=1)
+        json.dump(plan.meta.metrics, f, indent=1)
     if gif:
         from tsymp_env.render import save_trajectory_gif
 
         paths["gif"] = os.path.join(out, "plan.gif")
-        plan = result.plan
         save_trajectory_gif(plan.scenario, plan.times, plan.positions, paths["gif"])
     return paths
 
 
-def print_metrics(metrics: dict[str, Any]) -> None:
+def print_metrics(meta: PlanMeta) -> None:
+    """Prints the headline metrics of a plan (None where the planner does not record one)."""
     keys = ("cost", "cost_true", "cost_costate", "min_pair_clearance", "min_obstacle_clearance",
             "min_wall_clearance", "terminal_error", "hamiltonian_residual", "runtime_s",
             "iterations", "seed")
     for key in keys:
-        value = metrics.get(key)
+        value = meta.metric(key)
         text = f"{value:.6g}" if isinstance(value, float) else str(value)
         print(f"  {key:<24} {text}")
 
 
 def run(args: argparse.Namespace) -> int:
+    if PLANNERS[args.method].extra:  # checked before any work, as --gif is
+        require_extra(PLANNERS[args.method].extra, feature=f"--method {args.method}")
+    if args.gif:
+        require_gif_writer()
     enable_compile_cache()
     scenario = make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
-    config, name = build_config(args, scenario.name, scenario.n_agents)
-    result = plan_scenario(scenario, method=args.method, config=config, seed=args.seed,
-                           margin=args.margin, progress=not args.no_progress,
-                           checkpoint_dir=args.out if (args.checkpoint or args.resume) else None,
-                           resume=args.resume)
-    result.plan.meta["preset"] = name
-    paths = write_outputs(result, args.out, args.gif)
-    print(f"planned {scenario.name} ({scenario.n_agents} drones) with {args.method}, "
-          f"{describe_config(name, args)}:")
-    print_metrics(result.plan.meta["metrics"])
+    options, name = planner_options(args, scenario.name, scenario.n_agents)
+    plan, _ = make_planner(args.method, **options).plan(scenario)
+    if "config" in options:
+        plan = plan._replace(meta=plan.meta.replace(preset=name))
+        how = f", {describe_config(name, args)}"
+    else:
+        how = ""
+    paths = write_outputs(plan, args.out, args.gif)
+    print(f"planned {scenario.name} ({scenario.n_agents} drones) with {args.method}{how}:")
+    print_metrics(plan.meta)
     for path in paths.values():
         print(f"wrote {path}")
     return 0

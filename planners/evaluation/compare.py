@@ -36,12 +36,12 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
         raise FileNotFoundError(f"--plan: no plan file at {file!r}; give plan.npz or a "
                                 f"directory written by `tsymp plan`")
     plan = load_plan(file)
-    planner = plan.meta.get("planner", "tsympocnet")
+    planner = plan.meta.planner or "tsympocnet"
     name = {"tsympocnet": "TSympOCNet", "pinn": "PINN"}.get(planner, planner)
     if plan.margin > 0:
         name += f" (margin {1e3 * plan.margin:g} mm)"
-    compute = float(plan.meta.get("metrics", {}).get("runtime_s", float("nan")))
-    source = {"plan": os.path.abspath(file), "seed": plan.meta.get("seed"),
+    compute = float(plan.meta.metric("runtime_s", float("nan")))
+    source = {"plan": os.path.abspath(file), "seed": plan.meta.seed,
               "margin": plan.margin}
     out = [] if planner == "pinn" else [(f"{name} replay", PlanReplayPolicy(plan), compute,
                                          source)]

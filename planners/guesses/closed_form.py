@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
+from planners.plan import Plan, PlanMeta
 from tsymp_env.scenario import Scenario
 
 __all__ = ["cubic_plan", "held_control_plan"]
@@ -34,9 +34,8 @@ def cubic_plan(scenario: Scenario, n_points: int = 2001, *, margin: float = 0.0)
     acc = 2 * c + 6 * d * t
     u = acc + scenario.drag * v * np.abs(v)
     p_w = np.broadcast_to(-6 * d, u.shape)
-    meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
-            "scenario": scenario.to_dict(), "planner": "cubic", "config": {}, "metrics": {},
-            "margin": margin}
+    meta = PlanMeta(scenario=scenario.to_dict(), planner="cubic", config={}, metrics={},
+                    margin=margin)
     return Plan(times=t[:, 0, 0], positions=w, velocities=v, controls=u,
                 costates=np.concatenate([p_w, u], axis=-1), meta=meta)
 

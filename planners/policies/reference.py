@@ -111,7 +111,7 @@ def resample_plan(plan: Plan, dt: float, n_steps: int, *, t0: float = 0.0,
                          f"[{times[0]:.6g}, {times[-1]:.6g}]")
     grid = np.clip(grid, times[0], times[-1])
     w, v, u = (np.asarray(a, np.float64) for a in (plan.positions, plan.velocities, plan.controls))
-    drag = float(plan.meta["scenario"].get("drag", 0.0))
+    drag = float(plan.meta.scenario.get("drag", 0.0))
     positions = CubicHermiteSpline(times, w, v, axis=0)(grid)
     velocities = CubicHermiteSpline(times, v, u - drag * v * np.abs(v), axis=0)(grid)
     if sampling == "average":

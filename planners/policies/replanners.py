@@ -13,17 +13,54 @@
   shooting, CasADi + IPOPT, extra ``ipopt``) with the plan's margin, warm-started
   from the plan itself and then from each previous solution. About a second per
   re-plan of 8 drones on this machine.
+
+Both are made by :func:`planners.registry.make_planner`; :data:`REPLANNERS` lists the
+registry's methods that can re-plan.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from planners.plan import Plan
+from planners.registry import PLANNERS, make_planner
 
 __all__ = ["REPLANNERS", "make_replanner"]
 
-REPLANNERS = ("tsympocnet", "ipopt")
+
+def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
+           ) -> tuple[Any, Any]:
+    if isinstance(n_intervals, bool) or not (isinstance(n_intervals, int) and n_intervals >= 2):
+        raise ValueError(f"`n_intervals` must be an int >= 2, got {n_intervals!r}")
+    planner = make_planner("ipopt", n_intervals=n_intervals, margin=plan.margin,
+                           time_limit=time_limit)
+    return planner, plan
+
+
+def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
+                ) -> tuple[Any, Any]:
+    from planners.tsympocnet.config import TSympOCNetConfig
+    from planners.tsympocnet.presets import default_preset, preset
+
+    if isinstance(steps, bool) or not (isinstance(steps, int) and steps >= 1):
+        raise ValueError(f"`steps` must be an int >= 1, got {steps!r}")
+    meta = plan.meta
+    base = (TSympOCNetConfig.from_dict(meta.config, source="plan meta config")
+            if meta.planner == "tsympocnet" and meta.config else
+            preset(default_preset(plan.scenario.name, plan.scenario.n_agents)))
+    final_eps, final_l = base.schedule()[-1]
+    eps = float(final_eps if meta.eps is None else meta.eps)
+    l = float(final_l if meta.l is None else meta.l)
+    config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,
+                          l0=l, chunk=min(base.chunk, steps))
+    return make_planner("tsympocnet", config=config, seed=seed, margin=plan.margin), params
+
+
+# How each registered method re-plans from a plan (the registry's names only).
+_SETUPS: dict[str, Callable[..., tuple[Any, Any]]] = {"tsympocnet": _tsympocnet,
+                                                      "ipopt": _ipopt}
+REPLANNERS = tuple(name for name in PLANNERS if name in _SETUPS)
 
 
 def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int = 50,
@@ -32,7 +69,7 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int 
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
-        kind: "tsympocnet" or "ipopt".
+        kind: One of :data:`REPLANNERS` ("tsympocnet" or "ipopt").
         plan: The first plan (its margin, config and final penalty are reused).
         steps: TSympOCNet: Adam steps per re-plan (the small budget).
         n_intervals: IPOPT: shooting intervals over the remaining horizon.
@@ -45,26 +82,5 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int 
     """
     if kind not in REPLANNERS:
         raise ValueError(f"`kind` must be one of {list(REPLANNERS)}, got {kind!r}")
-    if kind == "ipopt":
-        from planners.baselines.collocation.planner import CollocationPlanner
-
-        if not (isinstance(n_intervals, int) and n_intervals >= 2):
-            raise ValueError(f"`n_intervals` must be an int >= 2, got {n_intervals!r}")
-        return CollocationPlanner(n_intervals=n_intervals, margin=plan.margin,
-                                  time_limit=time_limit), plan
-    from planners.pipeline import TSympOCNetPlanner
-    from planners.tsympocnet.config import TSympOCNetConfig
-    from planners.tsympocnet.presets import default_preset, preset
-
-    if not (isinstance(steps, int) and steps >= 1):
-        raise ValueError(f"`steps` must be an int >= 1, got {steps!r}")
-    meta = plan.meta
-    base = (TSympOCNetConfig.from_dict(meta["config"], source="plan meta config")
-            if meta.get("planner") == "tsympocnet" and isinstance(meta.get("config"), dict)
-            and meta["config"] else
-            preset(default_preset(plan.scenario.name, plan.scenario.n_agents)))
-    eps, l = (float(meta.get("eps", base.schedule()[-1][0])),
-              float(meta.get("l", base.schedule()[-1][1])))
-    config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,
-                          l0=l, chunk=min(base.chunk, steps))
-    return TSympOCNetPlanner(config, seed=seed, margin=plan.margin), params
+    return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
+                         params=params, seed=seed)

@@ -27,7 +27,7 @@ class ReplanningPolicy(_PolicyBase):
     returned (give the planner a small step budget), shifts the new plan to
     absolute time, and tracks it with a fresh LQR (`PlanTrackingPolicy`'s gains).
     A re-plan that cannot be made (the observed state overlaps, the planner
-    raises), that the planner reports as not converged (``meta["metrics"]["converged"]``
+    raises), that the planner reports as not converged (``plan.meta.metric("converged")``
     False, as IPOPT does when a perturbed start violates the inflated constraints),
     or whose planned path comes closer than `min_plan_clearance` to a collision
     (true radius; a small budget may not finish the job) is counted in :attr:`stats`
@@ -121,10 +121,10 @@ class ReplanningPolicy(_PolicyBase):
         start = time.perf_counter()
         try:
             plan, warm = self.planner.plan(sub, self.warm_start)
-            if plan.meta.get("metrics", {}).get("converged") is False:
+            if plan.meta.metric("converged") is False:
                 self.stats["replan_rejected"] += 1
                 raise ValueError(f"re-plan rejected: the planner did not converge (status "
-                                 f"{plan.meta['metrics'].get('status')!r})")
+                                 f"{plan.meta.metric('status')!r})")
             if self.min_plan_clearance is not None:
                 least = clearance_minima(s, np.asarray(plan.positions))["min_clearance"]
                 if least is not None and least < self.min_plan_clearance:

@@ -230,7 +230,7 @@ def validate_by_rotation(plan: Plan, *, eps: float | None = None, l: float | Non
     scenario = plan.scenario
     rotation = quarter_turn_of(scenario)
     eps_v, l_v = plan_penalty_parameters(plan, eps, l)
-    config = plan.meta.get("config") or {}
+    config = plan.meta.config or {}
     single = single_agent_scenario(scenario)
     problem = ControlProblem.from_scenario(single, margin=plan.margin,
                                            penalty_kind=config.get("penalty", "max"),

@@ -15,6 +15,8 @@ from typing import Any
 import pytest
 from scripts import load_script
 
+from planners.plan import PlanMeta
+
 rp = load_script("benchmarks/reproduce_paper.py")
 
 
@@ -23,7 +25,7 @@ def _fake_plan(cost: float) -> Any:
                "min_pair_clearance": 1e-3, "min_obstacle_clearance": None,
                "min_wall_clearance": 0.02, "terminal_error": 0.0,
                "hamiltonian_residual": 1e-6, "runtime_s": 1.0, "iterations": 10}
-    return SimpleNamespace(meta={"metrics": metrics})
+    return SimpleNamespace(meta=PlanMeta(scenario={}, metrics=metrics))
 
 
 @pytest.fixture

@@ -32,10 +32,10 @@ def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys, monkeypatch):
     assert code == 0
     plan = load_plan(out / "plan.npz")
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics == plan.meta["metrics"]
+    assert metrics == plan.meta.metrics
     assert metrics["iterations"] == 200 and metrics["seed"] == 2
-    assert plan.meta["margin"] == 0.005 and plan.positions.shape == (1001, 4, 2)
-    assert plan.meta["config"]["hidden"] == 8 and plan.meta["preset"] is None  # a config file
+    assert plan.meta.margin == 0.005 and plan.positions.shape == (1001, 4, 2)
+    assert plan.meta.config["hidden"] == 8 and plan.meta.preset is None  # a config file
     out = capsys.readouterr().out
     assert "min_pair_clearance" in out and "config " in out and "preset" not in out
 

@@ -20,7 +20,7 @@ from planners.baselines.collocation.warm_start import (
     roundabout_guess,
     slots_guess,
 )
-from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
+from planners.plan import Plan, PlanMeta
 from tsymp_env.geometry import (
     obstacle_clearances,
 )
@@ -71,11 +71,11 @@ def _solve(scenario: Scenario, config: CollocationConfig,
             break
     runtime = time.perf_counter() - started
     plan = _make_plan(scenario, config, tr, X, U, lam, times)
-    metrics = plan.meta["metrics"]
-    metrics.update({"runtime_s": runtime, "iterations": iterations, "status": status,
-                    "converged": success and bool(rounds) and rounds[-1]["constraints_added"] == 0,
-                    "rounds": len(rounds), "lazy_constraints": len(tr.lazy)})
-    plan.meta["rounds"] = rounds
+    metrics = {**plan.meta.metrics, "runtime_s": runtime, "iterations": iterations,
+               "status": status,
+               "converged": success and bool(rounds) and rounds[-1]["constraints_added"] == 0,
+               "rounds": len(rounds), "lazy_constraints": len(tr.lazy)}
+    plan = plan._replace(meta=plan.meta.replace(metrics=metrics, rounds=rounds))
     warm = CollocationWarmStart(times=np.linspace(0.0, T, N + 1), states=X, controls=U)
     return plan, warm
 
@@ -125,9 +125,8 @@ def _make_plan(scenario: Scenario, config: CollocationConfig, tr: _Transcription
     costates = np.concatenate([p[:, : m * d].reshape(K, m, d), p[:, m * d:].reshape(K, m, d)],
                               axis=-1)
     metrics = trajectory_metrics(scenario, times, pos, vel, controls)
-    meta = {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
-            "scenario": scenario.to_dict(), "planner": "ipopt", "config": asdict(config),
-            "metrics": metrics, "margin": config.margin}
+    meta = PlanMeta(scenario=scenario.to_dict(), planner="ipopt", config=asdict(config),
+                    metrics=metrics, margin=config.margin)
     return Plan(times=times, positions=pos, velocities=vel, controls=controls,
                 costates=costates, meta=meta)
 

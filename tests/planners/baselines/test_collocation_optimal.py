@@ -115,7 +115,7 @@ _SINGLE_COST = {0.0: 0.015842, 1.0: 0.018557}
 
 def test_single_obstacle_avoids_circle_and_converges(single_plan) -> None:
     scenario, plan = single_plan
-    m = plan.meta["metrics"]
+    m = plan.meta.metrics
     assert m["status"] == "Solve_Succeeded" and m["converged"]
     assert m["min_obstacle_clearance"] >= 0 and m["min_wall_clearance"] >= 0
     assert m["min_obstacle_clearance"] < 1e-3  # the optimum touches the circle
@@ -123,7 +123,7 @@ def test_single_obstacle_avoids_circle_and_converges(single_plan) -> None:
     assert m["cost_true"] == pytest.approx(_SINGLE_COST[scenario.drag], rel=2e-3)
     # the published-style cost reads about 3% below the true integral
     assert 0.95 < m["cost"] / m["cost_true"] < 1.0
-    assert plan.meta["planner"] == "ipopt" and plan.positions.shape == (1001, 1, 2)
+    assert plan.meta.planner == "ipopt" and plan.positions.shape == (1001, 1, 2)
 
 
 def test_plan_file_round_trip(single_plan, tmp_path) -> None:
@@ -131,7 +131,7 @@ def test_plan_file_round_trip(single_plan, tmp_path) -> None:
     save_plan(plan, tmp_path / "plan.npz")
     loaded = load_plan(tmp_path / "plan.npz")
     np.testing.assert_array_equal(loaded.positions, plan.positions)
-    assert loaded.meta["metrics"]["status"] == "Solve_Succeeded"
+    assert loaded.meta.metrics["status"] == "Solve_Succeeded"
 
 
 def test_controls_equal_velocity_block_of_costate(single_plan) -> None:
@@ -151,7 +151,7 @@ def test_costates_follow_the_hamiltonian_equations() -> None:
                         starts=[[0.0, 0.0], [1.0, 1.0]], goals=[[1.0, 0.5], [0.0, 1.5]],
                         velocity_cost=1.0)
     plan = solve_collocation(scenario, n_intervals=100, n_output=1001)
-    assert plan.meta["metrics"]["converged"]
+    assert plan.meta.metrics["converged"]
     problem = ControlProblem.from_scenario(scenario)
     nodes, mid = np.arange(0, 1001, 10), np.arange(5, 1000, 10)
 
@@ -173,7 +173,7 @@ def test_costates_follow_the_hamiltonian_equations() -> None:
 def test_room_swap_8_matches_reference_and_is_feasible_on_the_grid() -> None:
     scenario = make_scenario("room_swap", n_agents=8)
     plan = solve_collocation(scenario)
-    m = plan.meta["metrics"]
+    m = plan.meta.metrics
     assert m["converged"]
     assert m["cost_true"] == pytest.approx(0.0735, abs=5e-4)  # bound 0.072
     assert m["min_pair_clearance"] >= 0 and m["min_wall_clearance"] >= 0
@@ -190,22 +190,22 @@ def test_warm_start_replans_cheaply() -> None:
     again, _ = planner.plan(scenario, warm_start=warm)
     from_plan, _ = planner.plan(scenario, warm_start=plan)
     for p in (again, from_plan):
-        assert p.meta["metrics"]["converged"]
-        assert p.meta["metrics"]["cost_true"] == pytest.approx(
-            plan.meta["metrics"]["cost_true"], rel=1e-6)
-        assert p.meta["metrics"]["iterations"] < plan.meta["metrics"]["iterations"]
+        assert p.meta.metrics["converged"]
+        assert p.meta.metrics["cost_true"] == pytest.approx(
+            plan.meta.metrics["cost_true"], rel=1e-6)
+        assert p.meta.metrics["iterations"] < plan.meta.metrics["iterations"]
     # re-planning from a displaced start: the warm start is moved onto the new start
     moved = scenario.replace(starts=[[-0.45, 0.5]], start_velocities=[[0.02, -0.01]])
     replan, _ = planner.plan(moved, warm_start=warm)
-    assert replan.meta["metrics"]["converged"]
+    assert replan.meta.metrics["converged"]
     np.testing.assert_allclose(replan.positions[0], [[-0.45, 0.5]], atol=1e-8)
     np.testing.assert_allclose(replan.velocities[0], [[0.02, -0.01]], atol=1e-8)
 
 
 def test_margin_inflates_the_radius() -> None:
     plan = solve_collocation(make_scenario("single_obstacle"), n_intervals=40, margin=0.01)
-    assert plan.meta["margin"] == 0.01
-    assert plan.meta["metrics"]["min_obstacle_clearance"] >= 0.01 - 1e-6
+    assert plan.meta.margin == 0.01
+    assert plan.meta.metrics["min_obstacle_clearance"] >= 0.01 - 1e-6
 
 
 def test_roundabout_guess_goes_right_and_keeps_the_ends() -> None:
@@ -289,7 +289,7 @@ def test_bad_arguments_raise() -> None:
 
 def test_time_limit_is_reported() -> None:
     plan = solve_collocation(make_scenario("room_swap", n_agents=8), time_limit=1e-3)
-    m = plan.meta["metrics"]
+    m = plan.meta.metrics
     assert m["status"] == "Maximum_WallTime_Exceeded" and not m["converged"]
 
 

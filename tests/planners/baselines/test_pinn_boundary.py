@@ -40,9 +40,9 @@ def test_pinn_learns_boundary_and_lowers_loss():
 def test_plan_with_pinn_method():
     res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
                         n_times=51)
-    assert res.plan.meta["planner"] == "pinn"
+    assert res.plan.meta.planner == "pinn"
     assert res.plan.positions.shape == (51, 1, 2)
-    assert res.plan.meta["metrics"]["terminal_error"] > 0  # not exact by construction
+    assert res.plan.meta.metrics["terminal_error"] > 0  # not exact by construction
 
 
 def test_plan_metrics_report_start_and_kinematic_error():
@@ -69,7 +69,7 @@ def test_plan_metrics_report_start_and_kinematic_error():
 def test_pinn_plan_reports_its_boundary_and_kinematic_errors():
     res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
                         n_times=51)
-    m = res.plan.meta["metrics"]
+    m = res.plan.meta.metrics
     x0 = res.plan.positions[0]
     assert m["start_error"] == pytest.approx(
         float(np.linalg.norm(x0 - make_scenario("single_obstacle").starts, axis=-1).max()))
@@ -84,7 +84,7 @@ def test_pinn_room_swap_8_fast_preset_connects_and_respects_lower_bound():
     max |dw/dt - v| = 0.14 (positions at constant speed, velocities at rest at the ends)."""
     res = plan_scenario(make_scenario("room_swap", n_agents=8), method="pinn", preset="fast",
                         seed=0, n_times=201)
-    m = res.plan.meta["metrics"]
+    m = res.plan.meta.metrics
     assert m["start_error"] < 5e-3 and m["terminal_error"] < 5e-3
     assert m["start_velocity_error"] < 5e-3 and m["terminal_velocity_error"] < 5e-3
     assert m["kinematic_error"] < 0.1

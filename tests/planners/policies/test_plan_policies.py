@@ -287,7 +287,8 @@ def test_replanning_rejects_unconverged_and_colliding_plans():
         def plan(self, scenario, warm_start=None):
             plan, warm = super().plan(scenario, warm_start)
             if self.kind == "unconverged":
-                plan.meta["metrics"] = {"converged": False, "status": "Infeasible"}
+                plan = plan._replace(meta=plan.meta.replace(
+                    metrics={"converged": False, "status": "Infeasible"}))
             else:  # every drone flies to the first drone's goal
                 plan = plan._replace(positions=np.broadcast_to(
                     plan.positions[:, :1], plan.positions.shape).copy())
@@ -319,7 +320,8 @@ def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
     from planners.policies.replanners import make_replanner
 
     plan = cubic_plan(parallel_lanes(2), 101, margin=0.004)
-    plan.meta.update(planner="tsympocnet", config={}, eps=2e-6, l=5e-4)
+    plan = plan._replace(meta=plan.meta.replace(planner="tsympocnet", config={}, eps=2e-6,
+                                                l=5e-4))
     planner, warm = make_replanner("tsympocnet", plan, steps=40, params="PARAMS")
     assert warm == "PARAMS" and planner.margin == 0.004
     c = planner.config

@@ -62,6 +62,6 @@ def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
     plan = plan_scenario(make_scenario("four_agents"), config=config, seed=3).plan
     got = rp.symmetry(plan.positions, plan.velocities)
     assert got["symmetric_rotating"], got
-    metrics = plan.meta["metrics"]
+    metrics = plan.meta.metrics
     assert metrics["min_pair_clearance"] > 0.1  # the pairs stay beyond the cut-off
     assert metrics["min_obstacle_clearance"] > -1e-3

@@ -118,10 +118,10 @@ def test_grid_routes_errors():
 @pytest.mark.usefixtures("jax_compile_cache")
 def test_fast_maze_plan_has_no_violation():
     plan = plan_scenario("maze", preset="fast-maze", seed=0).plan
-    m = plan.meta["metrics"]
+    m = plan.meta.metrics
     assert m["min_pair_clearance"] >= 0.0
     assert m["min_obstacle_clearance"] >= 0.0
     assert m["min_wall_clearance"] >= 0.0
     assert m["terminal_error"] < 1e-6
-    assert plan.meta["config"]["initial_guess"] == "routes"
+    assert plan.meta.config["initial_guess"] == "routes"
     assert np.isfinite(m["cost"]) and np.isfinite(m["hamiltonian_residual"])

@@ -138,9 +138,9 @@ def test_four_part_with_overrides_writes_its_own_key(monkeypatch: pytest.MonkeyP
     out.write_text(json.dumps({"four_agents": {"runs": [{"seed": 0, "cost": 0.59}]},
                                "commands": {"four": "published-config command"}}))
     plan = cubic_plan(make_scenario("four_agents"), 11)
-    metrics = {**plan.meta["metrics"], "cost": 0.55, "min_pair_clearance": 0.18,
+    metrics = {**plan.meta.metrics, "cost": 0.55, "min_pair_clearance": 0.18,
                "runtime_s": 1.0, "iterations": 10}
-    plan = plan._replace(meta={**plan.meta, "metrics": metrics})
+    plan = plan._replace(meta=plan.meta.replace(metrics=metrics))
     seen_cfg, seen_scales = [], []
 
     def run_plan(scenario, method, cfg, seed):

@@ -30,8 +30,7 @@ def free_corners(velocity_cost: float = 0.0):
 
 
 def with_penalty(plan: Plan) -> Plan:
-    meta = {**plan.meta, "eps": 4e-4, "l": 4e-4}
-    return plan._replace(meta=meta)
+    return plan._replace(meta=plan.meta.replace(eps=4e-4, l=4e-4))
 
 
 @pytest.mark.parametrize("sense", [-1, 1])
@@ -146,13 +145,13 @@ def test_benchmark_warmup_symmetry_and_row_merge(tmp_path) -> None:
     v0 = np.array([0.06, -0.14])
     sym = np.stack([np.linalg.matrix_power(r, i) @ v0 for i in range(4)])
     plan = cubic_plan(make_scenario("four_agents"), 11)
-    plan = plan._replace(meta={**plan.meta, "warmup_velocities": [sym.ravel().tolist()] * 2})
+    plan = plan._replace(meta=plan.meta.replace(warmup_velocities=[sym.ravel().tolist()] * 2))
     assert rp.warmup_symmetry(plan) < 1e-12
     bent = sym.copy()
     bent[2] *= -1
-    plan = plan._replace(meta={**plan.meta, "warmup_velocities": [bent.ravel().tolist()] * 2})
+    plan = plan._replace(meta=plan.meta.replace(warmup_velocities=[bent.ravel().tolist()] * 2))
     assert rp.warmup_symmetry(plan) > 0.1
-    assert rp.warmup_symmetry(plan._replace(meta={**plan.meta, "warmup_velocities": None})) is None
+    assert rp.warmup_symmetry(plan._replace(meta=plan.meta.replace(warmup_velocities=None))) is None
     out = str(tmp_path / "r.json")
     rows = [{"seed": s, "cost": 1.0, "command": "a"} for s in (0, 1, 2)]
     rp.merge_results(out, {"four_agents": {"runs": rows}, "room_swap": {"kept": 1}}, "four", rows)

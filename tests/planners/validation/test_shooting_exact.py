@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_bvp
 
-from planners.plan import PLAN_FORMAT, PLAN_SCHEMA_VERSION, Plan
+from planners.plan import Plan, PlanMeta
 from planners.problem import ControlProblem
 from planners.validation.shooting import (
     flat_to_plan_costates,
@@ -48,8 +48,7 @@ def make_plan(scenario: Scenario, times: np.ndarray, w: np.ndarray, v: np.ndarra
               costates: np.ndarray, **meta: object) -> Plan:
     d = scenario.dim
     return Plan(times, w, v, costates[..., d:], costates,
-                {"format": PLAN_FORMAT, "schema_version": PLAN_SCHEMA_VERSION,
-                 "scenario": scenario.to_dict(), "planner": "test", **meta})
+                PlanMeta(scenario=scenario.to_dict(), planner="test", **meta))
 
 
 @pytest.fixture(scope="module")
@@ -175,9 +174,9 @@ def test_bad_input_raises_clear_errors(free_problem: ControlProblem) -> None:
     scenario = free_scenario()
     times = np.linspace(0, T, 11)
     w, v, _, p = cubic(scenario, times)
-    with pytest.raises(ValueError, match=r"`eps` was not given and the plan's meta records"):
+    with pytest.raises(ValueError, match=r"`eps` was not given and the plan lacks it"):
         validate_by_shooting(make_plan(scenario, times, w, v, p))
-    with pytest.raises(ValueError, match=r"`l` must be a finite number > 0, got -1"):
+    with pytest.raises(ValueError, match=r"`meta.l` must be a finite number > 0"):
         validate_by_shooting(make_plan(scenario, times, w, v, p, eps=EPS, l=-1.0))
     with pytest.raises(TypeError, match=r"`eps` must be a number, got 'big'"):
         plan_penalty_parameters(make_plan(scenario, times, w, v, p), eps="big", l=1.0)
