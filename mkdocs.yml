@@ -18,7 +18,7 @@ nav:
       - Reproducing the paper: reproduction.md
   - API reference:
       - tsymp_env: api/tsymp_env.md
-      - planners.pipeline and plan: api/pipeline.md
+      - planners.pipeline, registry, plan: api/pipeline.md
       - planners.tsympocnet: api/tsympocnet.md
       - planners.baselines: api/baselines.md
       - planners.guesses: api/guesses.md

@@ -1,11 +1,11 @@
 """What a plan policy reads: the environment's configuration and the state in the observations.
 
-:func:`env_spec` takes the scenario, dt, step count and substeps from a
-``DroneSwarmEnv``, a ``DroneSwarmGymEnv`` or a wrapper of either;
-:func:`state_from_observation` recovers every drone's position and velocity and the
-time from the observations (the first 3 dim + 1 entries of each drone's
-observation: own position, own velocity, goal offset, time remaining / T; see
-``tsymp_env.env``).
+[`env_spec`][planners.policies.observation.env_spec] takes the scenario, dt, step
+count and substeps from a ``DroneSwarmEnv``, a ``DroneSwarmGymEnv`` or a wrapper of
+either; [`state_from_observation`][planners.policies.observation.state_from_observation]
+recovers every drone's position and velocity and the time from the observations (the
+first 3 dim + 1 entries of each drone's observation; the layout is the observation table
+of [`DroneSwarmEnv`][tsymp_env.env.DroneSwarmEnv]).
 """
 
 from __future__ import annotations
