@@ -16,6 +16,7 @@ from typing import Any
 
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, write_evaluation
 from planners.plan import Plan, load_plan
+from planners.policies.replanners import REPLANNERS
 from tsymp_env.scenario import Scenario
 
 __all__ = ["POLICY_BUILDERS", "register", "run"]
@@ -65,7 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="replan: steps between re-plans (default 20)")
     parser.add_argument("--error-threshold", type=float, default=None,
                         help="replan: also re-plan when the position error exceeds this")
-    parser.add_argument("--replanner", choices=("tsympocnet", "ipopt"), default="tsympocnet",
+    parser.add_argument("--replanner", choices=REPLANNERS, default="tsympocnet",
                         help="replan: TSympOCNet with a small step budget (plan.npz holds no "
                              "network parameters, so its first re-plan starts cold) or the "
                              "IPOPT baseline warm-started from the plan (default tsympocnet)")

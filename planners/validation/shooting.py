@@ -53,9 +53,6 @@ __all__ = [
 ]
 
 _METHODS = ("jax_dopri5", "DOP853", "RK45", "RK23", "Radau", "BDF", "LSODA")
-# Where a plan's meta may record the final (eps, l) of its penalty schedule, first match wins.
-_META_EPS_KEYS = (("final_eps",), ("eps",), ("penalty", "eps"), ("training", "final_eps"))
-_META_L_KEYS = (("final_l",), ("l",), ("penalty", "l"), ("training", "final_l"))
 
 
 class ShootingSolution(NamedTuple):
@@ -141,31 +138,21 @@ def flat_to_plan_costates(p: np.ndarray, n_agents: int, dim: int) -> np.ndarray:
     return np.concatenate([pos, vel], axis=-1)
 
 
-def _lookup(meta: dict[str, Any], paths: tuple[tuple[str, ...], ...]) -> Any:
-    for path in paths:
-        node: Any = meta
-        for key in path:
-            node = node.get(key) if isinstance(node, dict) else None
-        if node is not None:
-            return node
-    return None
-
-
 def plan_penalty_parameters(plan: Plan, eps: float | None = None,
                             l: float | None = None) -> tuple[float, float]:
-    """The (eps, l) to validate `plan` with: the explicit values, else the plan's meta.
+    """The (eps, l) to validate `plan` with: the explicit values, else ``plan.meta``'s.
 
     Raises:
-        ValueError: If a value is neither given nor recorded in the meta, or is not a
-            finite number > 0.
+        ValueError: If a value is neither given nor recorded in the meta (a plan of a
+            planner without a penalty schedule, e.g. IPOPT), or is not a finite number > 0.
     """
     values = []
-    for name, given, paths in (("eps", eps, _META_EPS_KEYS), ("l", l, _META_L_KEYS)):
-        value = given if given is not None else _lookup(plan.meta, paths)
+    for name, given in (("eps", eps), ("l", l)):
+        value = given if given is not None else getattr(plan.meta, name)
         if value is None:
-            keys = ["meta." + ".".join(p) for p in paths]
-            raise ValueError(f"`{name}` was not given and the plan's meta records none "
-                             f"(looked at {keys}); pass {name}=<final penalty value>")
+            raise ValueError(f"`{name}` was not given and the plan lacks it: its meta "
+                             f"(planner {plan.meta.planner!r}) records no final penalty "
+                             f"`meta.{name}`; pass {name}=<final penalty value>")
         if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
             raise TypeError(f"`{name}` must be a number, got {value!r}")
         if not (math.isfinite(float(value)) and float(value) > 0):
@@ -362,7 +349,7 @@ def validate_by_shooting(plan: Plan, *, eps: float | None = None, l: float | Non
     eps_v, l_v = plan_penalty_parameters(plan, eps, l)
     margin_v = plan.margin if margin is None else margin
     scenario = plan.scenario
-    config = plan.meta.get("config") or {}  # the planner's penalty (else the published max)
+    config = plan.meta.config or {}  # the planner's penalty (else the published max)
     penalty = {name: config[key] for key, name in (("penalty", "penalty_kind"),
                                                    ("penalty_cutoff", "cutoff")) if key in config}
     problem = ControlProblem.from_scenario(scenario, margin=margin_v, **penalty)
