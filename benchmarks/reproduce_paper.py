@@ -83,7 +83,7 @@ def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
     Variants measured for the single drone at 1/4 of the Adam steps (k = 2, shooting
     gap 1.36e-2 with this config), neither below 1e-2: a cosine-decayed Adam (1.13e-2)
     and the published 1000 L-BFGS iterations per stage (2.24e-2, although its residual
-    was lower); see ``docs/readme_section41.md``.
+    was lower); see ``docs/reproduction.md``.
     """
     cfg = preset(f"published-{name}")
     return cfg if args.preset == "published" else cfg.scaled(args.scale)

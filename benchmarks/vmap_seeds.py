@@ -10,7 +10,7 @@ Usage::
 
     .venv/bin/python benchmarks/vmap_seeds.py --agents 8 --method tsympocnet --sizes 5,10
 
-Measured numbers and the machine load while they ran: ``docs/readme_seeds.md``.
+Measured numbers and the machine load while they ran: ``docs/reproduction.md``.
 """
 
 from __future__ import annotations

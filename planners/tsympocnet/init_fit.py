@@ -5,7 +5,7 @@ drone. In the maze that line crosses six or seven walls per drone, and a wall's
 clearance is an unsigned distance minus its thickness: a path more than halfway
 through a wall is pushed on through it by the barrier, never back, so training from
 the straight line ends with paths that tunnel through walls (measured in
-``docs/readme_maze.md``). This module gives the network a start in a collision-free
+``docs/planner.md``). This module gives the network a start in a collision-free
 homotopy class instead:
 
 1. :func:`grid_routes`: for each drone a shortest path on a grid of the free space

@@ -31,7 +31,7 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
         lbfgs_steps=0, chunk=500),
     # The maze (default of `tsymp plan --scenario maze`): starts from grid routes fitted
-    # by the network, then eps 1e-3 -> 6e-5 at l = 1e-3; see docs/readme_maze.md.
+    # by the network, then eps 1e-3 -> 6e-5 at l = 1e-3; see docs/planner.md.
     "fast-maze": _PUBLISHED_ROOM.replace(
         hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
         n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
@@ -53,7 +53,7 @@ PRESETS: dict[str, TSympOCNetConfig] = {
 # published four-agent hyper-parameters at half the steps, started from the roundabout
 # guess (the rotating class) instead of the warm-up, with the "sum" penalty, under which
 # the symmetric plan separates into four rotated single-drone problems; measured 5 of 5
-# seeds symmetric with the shooting validator agreeing (docs/readme_four_roundabout.md).
+# seeds symmetric with the shooting validator agreeing (docs/reproduction.md).
 PRESETS["fast-four_agents"] = PRESETS["published-four_agents"].scaled(0.5).replace(
     warmup=False, initial_guess="roundabout", penalty="sum", penalty_cutoff=0.1)
 

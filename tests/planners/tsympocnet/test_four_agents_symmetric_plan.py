@@ -18,7 +18,7 @@ from planners.guesses.paths import roundabout_paths
 from planners.tsympocnet.presets import default_preset, preset
 from tsymp_env.builtins import make_scenario
 
-# The overrides of the measured rows (docs/readme_four_roundabout.md).
+# The overrides of the measured rows (docs/reproduction.md).
 MEASURED = {"warmup": False, "initial_guess": "roundabout", "penalty": "sum",
             "penalty_cutoff": 0.1}
 
