@@ -8,8 +8,10 @@ Measures, in one run on the same machine:
   with M = 8 and M = 64, random actions given as the per-agent dicts of the API;
 - the batched core (``tsymp_env.batch``): 1024 copies of room_swap M = 8, whole
   episodes inside one ``lax.scan`` (random policy drawn inside the scan);
-- MPE2 ``simple_spread_v3`` parallel env with N = 10 and N = 30, continuous actions,
-  when ``mpe2`` is installed (``pip install -r benchmarks/requirements.txt``).
+- MPE2's simple_spread parallel env with N = 10 and N = 30, continuous actions, when
+  ``mpe2`` is installed (``pip install -r benchmarks/requirements.txt``): the module
+  ``simple_spread_v4`` of mpe2 1.2 or, under its old name, ``simple_spread_v3`` of
+  mpe2 1.1 (the same parallel_env arguments). The JSON records which one ran.
 
 Random actions for the PettingZoo envs are drawn before the timed loop, so both sides
 time only ``step`` and the dict building. Compilation is excluded (one warm-up
@@ -19,6 +21,8 @@ episode). Prints a table and writes ``benchmarks/results/env_throughput.json``.
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.metadata
 import json
 import os
 import platform
@@ -85,15 +89,35 @@ def bench_batched(m: int, n_envs: int, repeats: int) -> dict[str, Any]:
             "copies": n_envs, "agent_steps_per_s": agent_steps / best}
 
 
+# mpe2 1.2 renamed simple_spread_v3 to simple_spread_v4; newest first.
+SIMPLE_SPREAD_MODULES = ("mpe2.simple_spread_v4", "mpe2.simple_spread_v3")
+
+
+def simple_spread() -> Any | None:
+    """MPE2's simple_spread module (the first of `SIMPLE_SPREAD_MODULES` found), else None."""
+    for name in SIMPLE_SPREAD_MODULES:
+        try:
+            return importlib.import_module(name)
+        except ImportError:
+            continue
+    return None
+
+
 def bench_mpe(n: int, n_steps: int) -> dict[str, Any] | None:
-    try:
-        from mpe2 import simple_spread_v3
-    except ImportError:
+    module = simple_spread()
+    if module is None:
         return None
-    env = simple_spread_v3.parallel_env(N=n, continuous_actions=True, max_cycles=25)
+    env = module.parallel_env(N=n, continuous_actions=True, max_cycles=25)
     rate = _time_parallel_env(env, n_steps, 25)
     return {"name": f"MPE2 simple_spread N={n} (continuous)", "agents": n, "copies": 1,
-            "agent_steps_per_s": rate}
+            "agent_steps_per_s": rate, "module": module.__name__}
+
+
+def _version(distribution: str) -> str | None:
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -119,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
             "quick": args.quick, "python": platform.python_version(),
             "machine": platform.machine(), "cpus": os.cpu_count(),
             "load_average_1min": os.getloadavg()[0], "jax": jax.__version__,
+            "mpe2": _version("mpe2"),
             "time": time.strftime("%Y-%m-%d %H:%M:%S")}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".tmp")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from planners.extras import require_extra
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -21,3 +22,12 @@ def add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
     """The scenario named by the arguments of `add_scenario_arguments`."""
     return make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
+
+
+def require_gif_writer() -> None:
+    """Fails before any work when ``--gif`` could not be written (imageio, extra ``render``).
+
+    Raises:
+        MissingExtraError: If imageio is not installed.
+    """
+    require_extra("render", "imageio", feature="--gif")

@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from planners.commands import add_scenario_arguments, scenario_from_args
+from planners.commands import add_scenario_arguments, require_gif_writer, scenario_from_args
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.metrics import trajectory_metrics
 
@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="uniform random accelerations or zero (default random)")
     parser.add_argument("--seed", type=int, default=0, help="seed of env and policy (0)")
     parser.add_argument("--gif", default=None, metavar="OUT.gif",
-                        help="also write an animated GIF of the rollout")
+                        help="also write an animated GIF of the rollout (`render` extra)")
     parser.set_defaults(func=run)
 
 
@@ -60,6 +60,8 @@ def rollout(scenario: Any, *, steps: int | None = None, policy: str = "random",
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.gif:
+        require_gif_writer()
     scenario = scenario_from_args(args)
     out = rollout(scenario, steps=args.steps, policy=args.policy, seed=args.seed)
     metrics = trajectory_metrics(scenario, out["times"], out["positions"], out["velocities"],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from planners.commands import add_scenario_arguments, scenario_from_args
+from planners.extras import require_extra
 
 __all__ = ["register", "run"]
 
@@ -16,7 +17,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "parameter sharing (--mode shared, one policy for every drone) or "
                     "centralised (--mode central, the Gymnasium view). Writes DIR/model.zip, "
                     "vecnormalize.pkl, run.json (scenario, reward settings, seeds), "
-                    "scenario.json, monitor.csv and training_curve.png. Needs the `rl` extra.")
+                    "scenario.json, monitor.csv and training_curve.png. Needs the `rl` and "
+                    "`render` extras.")
     add_scenario_arguments(parser)
     parser.add_argument("--algo", choices=("ppo", "sac"), required=True)
     parser.add_argument("--timesteps", type=int, default=300_000, metavar="N",
@@ -39,13 +41,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        from planners.rl.train import train_rl
-    except ImportError as err:
-        raise RuntimeError(f"train-rl needs stable-baselines3 and torch: pip install "
-                           f"'tsymp[rl]' ({err})") from err
-
-    from planners.rl.train import RLConfig
+    # Checked before training: the curve (matplotlib) is drawn only once training ends.
+    require_extra("rl", "stable_baselines3", "torch")
+    require_extra("render", "matplotlib")
+    from planners.rl.train import RLConfig, train_rl
 
     scenario = scenario_from_args(args)
     config = RLConfig(n_copies=args.n_copies)
