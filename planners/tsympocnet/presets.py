@@ -9,6 +9,8 @@
 from __future__ import annotations
 
 from planners.tsympocnet.config import TSympOCNetConfig
+from tsymp_env.checks import check_choice
+from tsymp_env.scenario import Scenario
 
 __all__ = ["LARGE_SWARM", "PRESETS", "default_preset", "preset", "preset_for_scenario"]
 
@@ -65,8 +67,7 @@ _FAST_OF_PUBLISHED = {"published-maze": "fast-maze", "published-four_agents": "f
 
 def preset(name: str) -> TSympOCNetConfig:
     """The named preset (see :data:`PRESETS`)."""
-    if name not in PRESETS:
-        raise ValueError(f"`preset` must be one of {sorted(PRESETS)}, got {name!r}")
+    check_choice("preset", name, sorted(PRESETS))
     return PRESETS[name]
 
 
@@ -78,19 +79,32 @@ def preset_for_scenario(scenario_name: str) -> str | None:
     return None
 
 
-def default_preset(scenario_name: str, n_agents: int | None = None) -> str:
+def default_preset(scenario: Scenario | str, n_agents: int | None = None) -> str:
     """The preset ``tsymp plan`` (and ``plan_scenario``) uses without a preset or config.
 
-    "fast-maze" for the maze (from the straight-line start its paths end up through the
-    walls), "fast-swarm3d" for the 3-D swarm (from the roundabout, drones fly through the
-    boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the straight lines
-    the room swap jams head-on in the middle and the published max penalty pushes one
-    pair per time sample), "fast-four_agents" for the four drones round the circle (from
-    the straight lines most seeds end in an asymmetric local optimum), "fast" for
-    everything else (``planners.pipeline.DEFAULT_PRESET``). The measurements behind each
-    are in ``docs/planner.md``.
+    Given a :class:`~tsymp_env.scenario.Scenario`, the preset is chosen from what the
+    scenario contains (:func:`planners.selection.choose_preset`), so a renamed copy of a
+    built-in gets the built-in's preset: "fast-maze" where walls or boxes block the
+    straight lines of a 2-D room (from the straight-line start its paths end up through
+    the walls), "fast-swarm3d" where boxes block them elsewhere (from the roundabout,
+    drones fly through the boxes), "fast-large" for :data:`LARGE_SWARM` drones or more
+    (from the straight lines the room swap jams head-on in the middle and the published
+    max penalty pushes one pair per time sample), "fast-four_agents" for drones swapping
+    round a circle (from the straight lines most seeds end in an asymmetric local
+    optimum), "fast" for everything else (``planners.pipeline.DEFAULT_PRESET``). The
+    measurements behind each are in ``docs/planner.md``.
+
+    Given a scenario name (the older call, kept for callers that have no scenario), the
+    built-in's preset by name and `n_agents`; pass the scenario instead.
     """
-    published = preset_for_scenario(scenario_name)
+    if isinstance(scenario, Scenario):
+        from planners.selection import choose_preset  # it imports LARGE_SWARM from here
+
+        return choose_preset(scenario)[0]
+    if not isinstance(scenario, str):
+        raise TypeError(f"`scenario` must be a Scenario or a scenario name, got "
+                        f"{type(scenario).__name__}")
+    published = preset_for_scenario(scenario)
     if published in _FAST_OF_PUBLISHED:
         return _FAST_OF_PUBLISHED[published]
     if n_agents is not None and n_agents >= LARGE_SWARM:
