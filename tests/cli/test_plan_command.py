@@ -60,3 +60,37 @@ def test_example_quick_mode(tmp_path, capsys):
     assert module.main(["--quick", "--agents", "4", "--out", str(tmp_path)]) == 0
     assert "room_swap M=4" in capsys.readouterr().out
     assert (tmp_path / "plan.npz").exists()
+
+
+def test_tsymp_plan_with_the_ipopt_baseline(tmp_path, capsys):
+    pytest.importorskip("casadi")
+    out = tmp_path / "ipopt"
+    code = main(["plan", "--scenario", "single_obstacle", "--method", "ipopt", "--margin",
+                 "0.01", "--time-limit", "60", "--out", str(out)])
+    assert code == 0
+    plan = load_plan(out / "plan.npz")
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics == plan.meta.metrics and metrics["converged"] is True
+    assert plan.meta.planner == "ipopt" and plan.meta.margin == 0.01
+    assert plan.meta.config["time_limit"] == 60.0 and plan.meta.preset is None
+    assert plan.meta.eps is None  # IPOPT has no penalty schedule
+    assert metrics["min_obstacle_clearance"] >= 0.01 - 1e-6
+    printed = capsys.readouterr().out
+    assert "with ipopt:" in printed and "min_obstacle_clearance" in printed
+
+
+@pytest.mark.parametrize("flags, refused", [
+    (["--preset", "fast"], "--preset"), (["--steps-scale", "0.1"], "--steps-scale"),
+    (["--checkpoint"], "--checkpoint"), (["--resume"], "--resume")])
+def test_tsymp_plan_refuses_options_the_method_does_not_take(tmp_path, capsys, flags, refused):
+    args = ["plan", "--scenario", "single_obstacle", "--method", "ipopt", "--out",
+            str(tmp_path), *flags]
+    assert main(args) == 2
+    assert f"--method ipopt does not take {refused}" in capsys.readouterr().err
+    assert not (tmp_path / "plan.npz").exists()
+
+
+def test_tsymp_plan_refuses_a_time_limit_for_a_network(tmp_path, capsys):
+    args = ["plan", "--scenario", "single_obstacle", "--time-limit", "5", "--out", str(tmp_path)]
+    assert main(args) == 2
+    assert "--method tsympocnet does not take --time-limit" in capsys.readouterr().err
