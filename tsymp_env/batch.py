@@ -21,10 +21,11 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from tsymp_env.builtins import as_scenario
+from tsymp_env.checks import check_int
 from tsymp_env.core import EnvState, StepOutput, SwarmCore
-from tsymp_env.env import DroneSwarmEnv
+from tsymp_env.options import EnvOptions, resolve_options
 from tsymp_env.scenario import Scenario
 
 __all__ = ["BatchedDroneSwarm", "Rollout"]
@@ -61,29 +62,28 @@ class BatchedDroneSwarm:
     Args:
         scenario: A `Scenario`, a built-in name or a JSON path.
         n_envs: Number of copies N.
-        **env_kwargs: The keyword arguments of `DroneSwarmEnv` (``dt``, ``n_substeps``,
-            ``on_collision``, ``action_noise``, ``wind``, ``start_jitter``,
-            ``neighbours``, ``max_steps`` and the reward weights), validated the same way.
+        options: The environment's settings (:class:`~tsymp_env.options.EnvOptions`);
+            ``render_mode`` must be None.
+        **env_kwargs: Fields of `EnvOptions` (the keyword arguments of `DroneSwarmEnv`:
+            ``dt``, ``action_noise``, the reward weights, ...), overriding `options`.
 
     Attributes:
         core: The shared `SwarmCore`.
     """
 
     def __init__(self, scenario: Scenario | str | os.PathLike[str], *, n_envs: int,
-                 **env_kwargs: Any) -> None:
-        if isinstance(n_envs, bool) or not isinstance(n_envs, (int, np.integer)) or n_envs < 1:
-            raise ValueError(f"`n_envs` must be an int >= 1, got {n_envs!r}")
-        if env_kwargs.get("render_mode") is not None:
+                 options: EnvOptions | None = None, **env_kwargs: Any) -> None:
+        n_envs = check_int("n_envs", n_envs, minimum=1)
+        options = resolve_options(options, **env_kwargs)
+        if options.render_mode is not None:
             raise ValueError("`render_mode` is not supported by the batched core; render "
                              "single episodes with DroneSwarmEnv or tsymp_env.render")
-        env = DroneSwarmEnv(scenario, **env_kwargs)  # one place validates the arguments
-        self.scenario = env.scenario
-        self.core: SwarmCore = env._core
-        self.n_envs = int(n_envs)
-        self.dt = env.dt
-        self.max_steps = env.max_steps
-        self.start_jitter = env.start_jitter
-        self.action_noise = env.action_noise
+        self.scenario = as_scenario(scenario)
+        self.options: EnvOptions = options
+        self.core: SwarmCore = SwarmCore(scenario=self.scenario, options=options)
+        self.n_envs = n_envs
+        self.dt = self.core.dt
+        self.max_steps = self.core.max_steps
         self.reset = jax.jit(self._reset)
         self.step = jax.jit(self._step)
         self._rollouts: dict[tuple, Any] = {}
@@ -98,12 +98,13 @@ class BatchedDroneSwarm:
         n, m, d = self.n_envs, s.n_agents, s.dim
         dtype = jnp.zeros(()).dtype
         starts = jnp.broadcast_to(jnp.asarray(s.starts, dtype), (n, m, d))
-        if self.start_jitter > 0:
+        jitter = self.options.start_jitter
+        if jitter > 0:
             k_dir, k_rad = jax.random.split(key)
             direction = jax.random.normal(k_dir, (n, m, d), dtype)
             direction = direction / jnp.maximum(
                 jnp.linalg.norm(direction, axis=-1, keepdims=True), 1e-30)
-            r = self.start_jitter * jax.random.uniform(k_rad, (n, m, 1), dtype) ** (1.0 / d)
+            r = jitter * jax.random.uniform(k_rad, (n, m, 1), dtype) ** (1.0 / d)
             starts = starts + r * direction
         velocities = jnp.broadcast_to(jnp.asarray(s.start_velocities, dtype), (n, m, d))
         return jax.vmap(self.core.reset)(starts, velocities)
@@ -111,11 +112,11 @@ class BatchedDroneSwarm:
     def _step(self, states: EnvState, controls: jax.Array,
               key: jax.Array | None = None) -> tuple[EnvState, StepOutput]:
         """Batched step: controls (n_envs, M, dim); `key` draws the action noise."""
-        noise = None
-        if self.action_noise > 0:
+        noise, sigma = None, self.options.action_noise
+        if sigma > 0:
             if key is None:
                 raise ValueError("`key` is required when action_noise > 0")
-            noise = self.action_noise * jax.random.normal(key, controls.shape,
+            noise = sigma * jax.random.normal(key, controls.shape,
                                                           states.positions.dtype)
         return jax.vmap(self.core.step)(states, controls, noise)
 
@@ -157,12 +158,11 @@ class BatchedDroneSwarm:
                 raise ValueError(f"`n_steps` {n_steps} differs from len(controls) "
                                  f"{controls.shape[0]}")
         n_steps = self.max_steps if n_steps is None else n_steps
-        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-            raise ValueError(f"`n_steps` must be an int >= 1, got {n_steps!r}")
-        cache = (policy, int(n_steps), controls is None)
+        n_steps = check_int("n_steps", n_steps, minimum=1)
+        cache = (policy, n_steps, controls is None)
         if cache not in self._rollouts:
             self._rollouts[cache] = jax.jit(
-                lambda k, u: self._scan(k, policy, u, int(n_steps)))
+                lambda k, u: self._scan(k, policy, u, n_steps))
         return self._rollouts[cache](key, controls)
 
     def _scan(self, key: jax.Array, policy: Policy | None, controls: Any,

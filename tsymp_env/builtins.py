@@ -17,7 +17,8 @@ import numpy as np
 
 from tsymp_env.scenario import Box, Circle, Scenario, Segment, load_scenario
 
-__all__ = ["BUILTIN_SCENARIOS", "make_scenario", "room_swap_rings", "square_ring_points"]
+__all__ = ["BUILTIN_SCENARIOS", "as_scenario", "make_scenario", "room_swap_rings",
+           "square_ring_points"]
 
 _HORIZON = 10.0
 _WALL = 0.525  # wall constraint on a drone's centre in the published 2-D code
@@ -174,3 +175,18 @@ def make_scenario(name_or_path: str | os.PathLike[str] | Scenario, **options: An
         raise ValueError(f"`n_agents` can only be changed for room_swap; {scenario.name!r} has "
                          f"{scenario.n_agents} drones, got n_agents={n_agents!r}")
     return scenario.replace(**options) if options else scenario
+
+
+def as_scenario(scenario: Scenario | str | os.PathLike[str]) -> Scenario:
+    """`scenario` itself, or the built-in scenario or JSON file it names.
+
+    Raises:
+        TypeError: If `scenario` is neither a `Scenario`, a string nor a path.
+        ValueError: If it names neither a built-in scenario nor an existing file.
+    """
+    if isinstance(scenario, Scenario):
+        return scenario
+    if not isinstance(scenario, (str, os.PathLike)):
+        raise TypeError(f"`scenario` must be a Scenario, a built-in name or a JSON path, "
+                        f"got {scenario!r}")
+    return make_scenario(scenario)

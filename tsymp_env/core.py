@@ -32,8 +32,7 @@ and no wall, reads as the upper bound).
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import jax
@@ -42,6 +41,7 @@ import numpy as np
 
 from tsymp_env.dynamics import rk4_step
 from tsymp_env.geometry import Geometry, nearest_obstacle, pair_clearance_matrix
+from tsymp_env.options import EnvOptions, resolve_options, steps_to_horizon
 from tsymp_env.scenario import Box, Circle, Scenario
 
 __all__ = ["CoreParams", "EnvState", "StepOutput", "SwarmCore"]
@@ -135,38 +135,52 @@ def _scene_extent(scenario: Scenario) -> float:
 class SwarmCore:
     """Static configuration and the pure step of the drone-swarm environment.
 
-    Build it with :meth:`from_scenario`. `reset` and `step` are pure (the scenario's
-    arrays are constants inside them).
+    `reset` and `step` are pure (the scenario's arrays are constants inside them).
+    Construction checks what needs the scenario: that `dt` divides the horizon and
+    that `wind` has one component per dimension.
 
     Args:
         scenario: The scenario.
-        dt: Step length.
-        n_substeps: RK4 substeps per step.
-        max_steps: Steps per episode (truncation).
-        n_neighbours: K, neighbours in each observation.
-        terminate_on_collision: A colliding drone leaves the episode.
-        wind: Constant acceleration added to every drone, shape (dim,).
-        action_noise: Standard deviation of the Gaussian noise added to each applied
-            acceleration component (only used for the observation bounds here; the
-            noise itself is an input of `step`).
-        control_weight: Weight of the running cost in the reward.
-        collision_penalty: Penalty per step in collision.
-        terminal_position_weight: Weight of |w - g|^2 at a drone's last step.
-        terminal_velocity_weight: Weight of |v - v_g|^2 at a drone's last step.
+        options: The environment's settings (step, substeps, K, collision mode, wind,
+            action noise, reward weights); the action noise itself is an input of
+            `step`, its standard deviation only widens the observation bounds here.
     """
 
     scenario: Scenario
-    dt: float
-    n_substeps: int
-    max_steps: int
-    n_neighbours: int
-    terminate_on_collision: bool
-    wind: np.ndarray
-    action_noise: float
-    control_weight: float
-    collision_penalty: float
-    terminal_position_weight: float
-    terminal_velocity_weight: float
+    options: EnvOptions = field(default_factory=EnvOptions)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.scenario, Scenario):
+            raise TypeError(f"`scenario` must be a Scenario, got {self.scenario!r}")
+        if not isinstance(self.options, EnvOptions):
+            raise TypeError(f"`options` must be an EnvOptions, got {self.options!r}")
+        self.options.step_length(self.scenario.horizon)
+        self.options.wind_vector(self.scenario.dim)
+
+    @property
+    def dt(self) -> float:
+        """Step length (`options.dt`, or T / 200)."""
+        return self.options.step_length(self.scenario.horizon)
+
+    @property
+    def n_steps(self) -> int:
+        """Steps from t = 0 to the horizon T."""
+        return steps_to_horizon(self.scenario.horizon, self.dt)
+
+    @property
+    def max_steps(self) -> int:
+        """Steps per episode (truncation)."""
+        return self.options.episode_steps(self.scenario.horizon)
+
+    @property
+    def wind(self) -> np.ndarray:
+        """Constant acceleration added to every drone, float64 (dim,)."""
+        return self.options.wind_vector(self.scenario.dim)
+
+    @property
+    def n_neighbours(self) -> int:
+        """K, neighbours in each observation."""
+        return self.options.neighbours
 
     @property
     def n_agents(self) -> int:
@@ -189,23 +203,23 @@ class SwarmCore:
     @property
     def static_key(self) -> tuple:
         """What a compiled step depends on besides array shapes and `params`."""
-        return (self.n_agents, self.dim, self.n_neighbours, self.n_substeps,
-                self.terminate_on_collision)
+        o = self.options
+        return (self.n_agents, self.dim, o.neighbours, o.n_substeps, o.terminate_on_collision)
 
     @property
     def params(self) -> CoreParams:
         """This core's numbers (numpy; constants unless passed as a traced argument)."""
         s = self.scenario
         low, high = self.observation_bounds()
-        f = np.float64
+        f, o = np.float64, self.options
         return CoreParams(
             geometry=self.geometry, goals=s.goals, goal_velocities=s.goal_velocities,
             wind=self.wind, dt=f(self.dt), drag=f(s.drag), radius=f(s.radius),
             horizon=f(s.horizon), velocity_cost=f(s.velocity_cost),
             max_acceleration=f(s.max_acceleration), max_steps=np.int32(self.max_steps),
-            control_weight=f(self.control_weight), collision_penalty=f(self.collision_penalty),
-            terminal_position_weight=f(self.terminal_position_weight),
-            terminal_velocity_weight=f(self.terminal_velocity_weight), obs_low=low,
+            control_weight=f(o.control_weight), collision_penalty=f(o.collision_penalty),
+            terminal_position_weight=f(o.terminal_position_weight),
+            terminal_velocity_weight=f(o.terminal_velocity_weight), obs_low=low,
             obs_high=high)
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
@@ -217,7 +231,8 @@ class SwarmCore:
         """
         s, d, K = self.scenario, self.dim, self.n_neighbours
         t_end = self.max_steps * self.dt
-        accel = s.max_acceleration + float(np.max(np.abs(self.wind))) + 10.0 * self.action_noise
+        noise = self.options.action_noise
+        accel = s.max_acceleration + float(np.max(np.abs(self.wind))) + 10.0 * noise
         extent = _scene_extent(s)
         V = float(np.max(np.abs(s.start_velocities))) + accel * t_end
         P = extent + V * t_end
@@ -281,7 +296,7 @@ class SwarmCore:
             applied = applied + jnp.asarray(noise, dtype)
         dt = jnp.asarray(p.dt, dtype)
         w, v = rk4_step(state.positions, state.velocities, applied, dt,
-                        jnp.asarray(p.drag, dtype), self.n_substeps)
+                        jnp.asarray(p.drag, dtype), self.options.n_substeps)
         w = jnp.where(live, w, state.positions)  # drones that left stay where they stopped
         v = jnp.where(live, v, 0.0)
         step = state.step + 1
@@ -292,7 +307,7 @@ class SwarmCore:
             jnp.sum(state.velocities**2, -1) + jnp.sum(v * v, -1))
         cost = jnp.where(alive, rate * dt, 0.0).astype(dtype)
         collided = alive & (clearance < 0)
-        terminated = collided if self.terminate_on_collision else jnp.zeros_like(collided)
+        terminated = collided if self.options.terminate_on_collision else jnp.zeros_like(collided)
         truncated = alive & (step >= p.max_steps)
         last = terminated | truncated
         goals = jnp.asarray(p.goals, dtype)
@@ -340,27 +355,7 @@ class SwarmCore:
         return obs, clearance, jnp.sqrt(jnp.sum((w - goal) ** 2, -1))
 
     @classmethod
-    def from_scenario(cls, scenario: Scenario, *, dt: float, n_substeps: int, max_steps: int,
-                      n_neighbours: int, terminate_on_collision: bool = False,
-                      wind: Any = None, action_noise: float = 0.0,
-                      control_weight: float = 1.0, collision_penalty: float = 1.0,
-                      terminal_position_weight: float = 10.0,
-                      terminal_velocity_weight: float = 1.0) -> SwarmCore:
-        """A core for `scenario` (arguments validated by the caller, see `DroneSwarmEnv`)."""
-        wind = np.zeros(scenario.dim) if wind is None else np.asarray(wind, np.float64)
-        return cls(scenario=scenario, dt=float(dt), n_substeps=int(n_substeps),
-                   max_steps=int(max_steps), n_neighbours=int(n_neighbours),
-                   terminate_on_collision=bool(terminate_on_collision), wind=wind,
-                   action_noise=float(action_noise), control_weight=float(control_weight),
-                   collision_penalty=float(collision_penalty),
-                   terminal_position_weight=float(terminal_position_weight),
-                   terminal_velocity_weight=float(terminal_velocity_weight))
-
-
-def steps_to_horizon(horizon: float, dt: float) -> int:
-    """Number of steps of length `dt` in [0, T]; raises unless `dt` divides T."""
-    n = round(horizon / dt)
-    if n < 1 or not math.isclose(n * dt, horizon, rel_tol=1e-9, abs_tol=0.0):
-        raise ValueError(f"`dt` must divide the horizon T = {horizon} into whole steps, "
-                         f"got dt={dt!r} (T / dt = {horizon / dt:.6g})")
-    return int(n)
+    def from_scenario(cls, scenario: Scenario, options: EnvOptions | None = None,
+                      **kwargs: Any) -> SwarmCore:
+        """A core for `scenario` with `options` and the option fields in `kwargs`."""
+        return cls(scenario=scenario, options=resolve_options(options, **kwargs))

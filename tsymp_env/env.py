@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from typing import Any
@@ -14,32 +13,16 @@ import numpy as np
 from gymnasium.utils import EzPickle, seeding
 from pettingzoo import ParallelEnv
 
-from tsymp_env.builtins import make_scenario
-from tsymp_env.core import EnvState, StepOutput, SwarmCore, steps_to_horizon
+from tsymp_env.builtins import as_scenario
+from tsymp_env.core import EnvState, StepOutput, SwarmCore
+from tsymp_env.options import RENDER_MODES, EnvOptions, resolve_options
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DroneSwarmEnv"]
 
-_ON_COLLISION = ("continue", "terminate")
 # Columns of the packed per-drone output of one jitted call, after the observation.
 _REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC = range(7)
 _TRAIL_STEPS = 40  # steps of fading trail drawn behind each drone
-
-
-def _check_number(value: Any, name: str, *, minimum: float = 0.0, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise TypeError(f"`{name}` must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value) or value < minimum or (strict and value == minimum):
-        raise ValueError(f"`{name}` must be a finite number {'>' if strict else '>='} {minimum}, "
-                         f"got {value!r}")
-    return value
-
-
-def _check_int(value: Any, name: str, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"`{name}` must be an int >= {minimum}, got {value!r}")
-    return int(value)
 
 
 def _pack(state: EnvState, out: StepOutput) -> jax.Array:
@@ -212,69 +195,20 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
     - v0: initial version.
     """
 
-    metadata = {"name": "drone_swarm_v0", "render_modes": ["human", "rgb_array"],
+    metadata = {"name": "drone_swarm_v0", "render_modes": list(RENDER_MODES),
                 "render_fps": 20, "is_parallelizable": True}
 
     def __init__(self, scenario: Scenario | str | os.PathLike[str] = "room_swap", *,
-                 dt: float | None = None, n_substeps: int = 1, render_mode: str | None = None,
-                 on_collision: str = "continue", action_noise: float = 0.0,
-                 wind: Any = None, start_jitter: float = 0.0, neighbours: int = 4,
-                 max_steps: int | None = None, control_weight: float = 1.0,
-                 collision_penalty: float = 1.0, terminal_position_weight: float = 10.0,
-                 terminal_velocity_weight: float = 1.0) -> None:
-        EzPickle.__init__(self, scenario, dt=dt, n_substeps=n_substeps, render_mode=render_mode,
-                          on_collision=on_collision, action_noise=action_noise, wind=wind,
-                          start_jitter=start_jitter, neighbours=neighbours, max_steps=max_steps,
-                          control_weight=control_weight, collision_penalty=collision_penalty,
-                          terminal_position_weight=terminal_position_weight,
-                          terminal_velocity_weight=terminal_velocity_weight)
-        if not isinstance(scenario, Scenario):
-            if not isinstance(scenario, (str, os.PathLike)):
-                raise TypeError(f"`scenario` must be a Scenario, a built-in name or a JSON path, "
-                                f"got {scenario!r}")
-            scenario = make_scenario(scenario)
+                 options: EnvOptions | None = None, **kwargs: Any) -> None:
+        options = resolve_options(options, **kwargs)  # validates every setting
+        EzPickle.__init__(self, scenario, options=options)
+        scenario = as_scenario(scenario)
         self.scenario: Scenario = scenario
-        T = scenario.horizon
-        self.dt = T / 200 if dt is None else _check_number(dt, "dt", strict=True)
-        self.n_steps = steps_to_horizon(T, self.dt)
-        n_substeps = _check_int(n_substeps, "n_substeps", 1)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"`render_mode` must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        if on_collision not in _ON_COLLISION:
-            raise ValueError(f"`on_collision` must be one of {list(_ON_COLLISION)}, "
-                             f"got {on_collision!r}")
-        self.on_collision = on_collision
-        self.action_noise = _check_number(action_noise, "action_noise")
-        if wind is None:
-            wind = np.zeros(scenario.dim)
-        try:
-            wind = np.array(wind, dtype=np.float64)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"`wind` must be a numeric vector of shape ({scenario.dim},), "
-                             f"got {wind!r}") from err
-        if wind.shape != (scenario.dim,) or not np.all(np.isfinite(wind)):
-            raise ValueError(f"`wind` must be a finite vector of shape ({scenario.dim},), "
-                             f"got {wind.tolist()!r}")
-        self.wind = wind
-        self.start_jitter = _check_number(start_jitter, "start_jitter")
-        self.neighbours = _check_int(neighbours, "neighbours", 0)
-        self.max_steps = self.n_steps if max_steps is None else _check_int(max_steps,
-                                                                           "max_steps", 1)
-        self._core = SwarmCore.from_scenario(
-            scenario, dt=self.dt, n_substeps=n_substeps, max_steps=self.max_steps,
-            n_neighbours=self.neighbours, terminate_on_collision=on_collision == "terminate",
-            wind=wind, action_noise=self.action_noise,
-            control_weight=_check_number(control_weight, "control_weight"),
-            collision_penalty=_check_number(collision_penalty, "collision_penalty"),
-            terminal_position_weight=_check_number(terminal_position_weight,
-                                                   "terminal_position_weight"),
-            terminal_velocity_weight=_check_number(terminal_velocity_weight,
-                                                   "terminal_velocity_weight"))
+        self.options: EnvOptions = options
+        self.render_mode = options.render_mode
+        self._core = SwarmCore(scenario=scenario, options=options)  # checks dt and wind
         self._reset_fn, self._step_fn = _compiled(self._core)
         self._params = jax.tree.map(jnp.asarray, self._core.params)  # on device once
-        self.n_substeps = n_substeps
 
         m, d = scenario.n_agents, scenario.dim
         self.possible_agents = [f"drone_{i}" for i in range(m)]
@@ -300,6 +234,21 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
 
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         return self.action_spaces[agent]
+
+    @property
+    def dt(self) -> float:
+        """Step length (the `dt` argument, or T / 200)."""
+        return self._core.dt
+
+    @property
+    def n_steps(self) -> int:
+        """Steps from t = 0 to the horizon T (T / dt)."""
+        return self._core.n_steps
+
+    @property
+    def max_steps(self) -> int:
+        """Steps per episode (the `max_steps` argument, or `n_steps`)."""
+        return self._core.max_steps
 
     @property
     def time(self) -> float:
@@ -353,11 +302,12 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         """Resets the state (jitter from `self.np_random`); packed per-drone outputs."""
         s = self.scenario
         starts = np.array(s.starts, dtype=np.float64)
-        if self.start_jitter > 0:
+        jitter = self.options.start_jitter
+        if jitter > 0:
             m, d = starts.shape
             direction = self.np_random.normal(size=(m, d))
             direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-            r = self.start_jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
+            r = jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
             starts = starts + r * direction
         dtype = jnp.zeros(()).dtype  # float32, or float64 under jax x64
         self._state, packed = self._reset_fn(self._params, jnp.asarray(starts, dtype),
@@ -396,8 +346,9 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
 
     def _advance(self, controls: np.ndarray) -> np.ndarray:
         """One jitted step with validated controls float32 (M, dim); packed outputs."""
-        noise = (self.np_random.normal(0.0, self.action_noise, controls.shape)
-                 .astype(np.float32) if self.action_noise > 0 else self._zero_noise)
+        sigma = self.options.action_noise
+        noise = (self.np_random.normal(0.0, sigma, controls.shape).astype(np.float32)
+                 if sigma > 0 else self._zero_noise)
         self._state, packed = self._step_fn(self._params, self._state, controls, noise)
         packed = np.array(packed)
         self._after_physics()

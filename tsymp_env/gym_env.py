@@ -9,6 +9,7 @@ import gymnasium
 import numpy as np
 
 from tsymp_env.env import _CLEARANCE, _COLLIDED, _COST, _GOAL, _REWARD, DroneSwarmEnv
+from tsymp_env.options import RENDER_MODES, EnvOptions
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DroneSwarmGymEnv"]
@@ -64,12 +65,13 @@ class DroneSwarmGymEnv(gymnasium.Env):
     - v0: initial version.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": 20}
 
     def __init__(self, scenario: Scenario | str | os.PathLike[str] = "room_swap", *,
-                 render_mode: str | None = None, **kwargs: Any) -> None:
-        self._env = DroneSwarmEnv(scenario, render_mode=render_mode, **kwargs)
-        self.render_mode = render_mode
+                 options: EnvOptions | None = None, **kwargs: Any) -> None:
+        self._env = DroneSwarmEnv(scenario, options=options, **kwargs)
+        self.options: EnvOptions = self._env.options
+        self.render_mode = self.options.render_mode
         self.scenario = self._env.scenario
         self.dt = self._env.dt
         m, d = self.scenario.n_agents, self.scenario.dim

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from tsymp_env.checks import check_float, check_int
 from tsymp_env.scenario import Box, Circle, Scenario, Segment
 
 __all__ = ["Renderer", "agent_colours", "save_trajectory_gif"]
@@ -75,8 +76,7 @@ class Renderer:
 
     def __init__(self, scenario: Scenario, *, size: int = 512, human: bool = False,
                  fps: int = 20) -> None:
-        if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 64:
-            raise ValueError(f"`size` must be an int >= 64 pixels, got {size!r}")
+        size = check_int("size", size, minimum=64)  # pixels
         self.scenario = scenario
         self.human = human
         self.fps = fps
@@ -255,10 +255,8 @@ def save_trajectory_gif(scenario: Scenario, times: np.ndarray, positions: np.nda
                          f"got {positions.shape}")
     if times.shape != (positions.shape[0],):
         raise ValueError(f"`times` must have shape ({positions.shape[0]},), got {times.shape}")
-    if isinstance(max_frames, bool) or not isinstance(max_frames, int) or max_frames < 1:
-        raise ValueError(f"`max_frames` must be an int >= 1, got {max_frames!r}")
-    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or fps <= 0:
-        raise ValueError(f"`fps` must be a positive number, got {fps!r}")
+    max_frames = check_int("max_frames", max_frames, minimum=1)
+    fps = check_float("fps", fps, minimum=0, exclusive=True)
     renderer = Renderer(scenario, size=size)
     n = positions.shape[0]
     frames_idx = np.unique(np.linspace(0, n - 1, min(n, max_frames)).round().astype(int))

@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
 import os
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from tsymp_env.atomic_io import write_json
+from tsymp_env.checks import check_float
 from tsymp_env.geometry import Geometry, clearances_numpy
 
 __all__ = ["Box", "Circle", "Scenario", "Segment", "load_scenario", "save_scenario"]
@@ -58,18 +59,6 @@ def _fmt(shape: tuple[int | None, ...]) -> str:
     return "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
 
 
-def _number(value: Any, key: str, *, minimum: float | None = None, strict: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"`{key}` must be a number, got {value!r}")
-    value = float(value)
-    if not math.isfinite(value):
-        raise ValueError(f"`{key}` must be finite, got {value!r}")
-    if minimum is not None and (value < minimum or (strict and value == minimum)):
-        op = ">" if strict else ">="
-        raise ValueError(f"`{key}` must be {op} {minimum}, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True, kw_only=True, eq=False)
 class Circle:
     """A circle (2-D) or sphere (3-D) obstacle.
@@ -84,8 +73,8 @@ class Circle:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "center", _array(self.center, (None,), "circle.center"))
-        object.__setattr__(self, "radius", _number(self.radius, "circle.radius", minimum=0.0,
-                                                   strict=True))
+        object.__setattr__(self, "radius", check_float("circle.radius", self.radius,
+                                                       minimum=0.0, exclusive=True))
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": "circle", "center": self.center.tolist(), "radius": self.radius}
@@ -109,7 +98,7 @@ class Segment:
         object.__setattr__(self, "start", _array(self.start, (None,), "segment.start"))
         object.__setattr__(self, "end", _array(self.end, self.start.shape, "segment.end"))
         object.__setattr__(self, "half_width",
-                           _number(self.half_width, "segment.half_width", minimum=0.0))
+                           check_float("segment.half_width", self.half_width, minimum=0.0))
 
     def to_dict(self) -> dict[str, Any]:
         return {"type": "segment", "start": self.start.tolist(), "end": self.end.tolist(),
@@ -192,12 +181,13 @@ class Scenario:
             raise TypeError(f"`name` must be a non-empty string, got {self.name!r}")
         if self.dim not in (2, 3) or isinstance(self.dim, bool):
             raise ValueError(f"`dim` must be 2 or 3, got {self.dim!r}")
-        set_(self, "horizon", _number(self.horizon, "horizon", minimum=0.0, strict=True))
-        set_(self, "drag", _number(self.drag, "drag", minimum=0.0))
-        set_(self, "radius", _number(self.radius, "radius", minimum=0.0, strict=True))
-        set_(self, "velocity_cost", _number(self.velocity_cost, "velocity_cost", minimum=0.0))
+        set_(self, "horizon", check_float("horizon", self.horizon, minimum=0.0, exclusive=True))
+        set_(self, "drag", check_float("drag", self.drag, minimum=0.0))
+        set_(self, "radius", check_float("radius", self.radius, minimum=0.0, exclusive=True))
+        set_(self, "velocity_cost", check_float("velocity_cost", self.velocity_cost, minimum=0.0))
         set_(self, "max_acceleration",
-             _number(self.max_acceleration, "max_acceleration", minimum=0.0, strict=True))
+             check_float("max_acceleration", self.max_acceleration, minimum=0.0,
+                         exclusive=True))
         starts = _array(self.starts, (None, self.dim), "starts")
         if starts.shape[0] < 1:
             raise ValueError("`starts` must hold at least one drone, got shape (0, dim)")
@@ -332,8 +322,4 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
 
 def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> None:
     """Writes `scenario` as a JSON file (atomically)."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(scenario.to_dict(), f, indent=1)
-    os.replace(tmp, path)
+    write_json(path, scenario.to_dict())

@@ -19,8 +19,6 @@ noise, constant wind, start jitter) are the environment's, seeded by
 
 from __future__ import annotations
 
-import json
-import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -29,13 +27,19 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from tsymp_env.atomic_io import write_json
+from tsymp_env.checks import check_choice, check_float, check_int
 from tsymp_env.metrics import trajectory_metrics
+from tsymp_env.options import EnvOptions
 from tsymp_env.scenario import Scenario
 
 __all__ = ["EvaluationConfig", "Rollout", "aggregate", "evaluate_policy", "make_env", "rollout",
            "score_rollout", "write_evaluation"]
 
 VIEWS = ("parallel", "gym")
+_ENV = EnvOptions()  # the environment's defaults
+#: The fields of `EvaluationConfig` that are environment settings (`EnvOptions`).
+_ENV_FIELDS = ("dt", "n_substeps", "action_noise", "wind", "start_jitter")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,52 +60,45 @@ class EvaluationConfig:
 
     episodes: int = 20
     seed: int = 0
-    action_noise: float = 0.0
-    wind: tuple[float, ...] | None = None
-    start_jitter: float = 0.0
+    action_noise: float = _ENV.action_noise
+    wind: tuple[float, ...] | None = _ENV.wind
+    start_jitter: float = _ENV.start_jitter
     goal_tolerance: float = 0.02
     view: str = "parallel"
-    dt: float | None = None
-    n_substeps: int = 1
+    dt: float | None = _ENV.dt
+    n_substeps: int = _ENV.n_substeps
 
     def __post_init__(self) -> None:
-        if isinstance(self.episodes, bool) or not isinstance(self.episodes, int) or \
-                self.episodes < 1:
-            raise ValueError(f"`episodes` must be an int >= 1, got {self.episodes!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"`seed` must be an int >= 0, got {self.seed!r}")
-        for key in ("action_noise", "start_jitter"):
-            value = getattr(self, key)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"`{key}` must be a finite number >= 0, got {value!r}")
-        if not (isinstance(self.goal_tolerance, int | float) and self.goal_tolerance > 0):
-            raise ValueError(f"`goal_tolerance` must be a number > 0, got "
-                             f"{self.goal_tolerance!r}")
-        if self.view not in VIEWS:
-            raise ValueError(f"`view` must be one of {list(VIEWS)}, got {self.view!r}")
-        if self.wind is not None:
-            wind = tuple(float(w) for w in self.wind)
-            if not all(math.isfinite(w) for w in wind):
-                raise ValueError(f"`wind` must be finite, got {self.wind!r}")
-            object.__setattr__(self, "wind", wind)
+        object.__setattr__(self, "episodes", check_int("episodes", self.episodes, minimum=1))
+        object.__setattr__(self, "seed", check_int("seed", self.seed, minimum=0))
+        check_float("goal_tolerance", self.goal_tolerance, minimum=0, exclusive=True,
+                    finite=False)
+        check_choice("view", self.view, VIEWS)
+        options = self.env_options()  # validates the environment's settings, in one place
+        for name in _ENV_FIELDS:
+            object.__setattr__(self, name, getattr(options, name))
+
+    def env_options(self, render_mode: str | None = None) -> EnvOptions:
+        """The environment's settings of this evaluation."""
+        return EnvOptions(render_mode=render_mode,
+                          **{name: getattr(self, name) for name in _ENV_FIELDS})
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``DroneSwarmEnv`` (and ``DroneSwarmGymEnv``)."""
-        return {"dt": self.dt, "n_substeps": self.n_substeps, "action_noise": self.action_noise,
-                "wind": None if self.wind is None else list(self.wind),
-                "start_jitter": self.start_jitter}
+        return {name: getattr(self, name) for name in _ENV_FIELDS}
 
 
 def make_env(scenario: Scenario, config: EvaluationConfig,
              render_mode: str | None = None) -> Any:
     """The environment of `config.view` with the configured disturbances."""
+    options = config.env_options(render_mode)
     if config.view == "gym":
         from tsymp_env.gym_env import DroneSwarmGymEnv
 
-        return DroneSwarmGymEnv(scenario, render_mode=render_mode, **config.env_kwargs())
+        return DroneSwarmGymEnv(scenario, options=options)
     from tsymp_env.env import DroneSwarmEnv
 
-    return DroneSwarmEnv(scenario, render_mode=render_mode, **config.env_kwargs())
+    return DroneSwarmEnv(scenario, options=options)
 
 
 def parallel_env_of(env: Any) -> Any:
@@ -150,8 +147,7 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Roll
         seed: Reset seed (jitter and noise).
         view: "parallel" or "gym".
     """
-    if view not in VIEWS:
-        raise ValueError(f"`view` must be one of {list(VIEWS)}, got {view!r}")
+    check_choice("view", view, VIEWS)
     if view == "parallel" and not callable(policy):
         raise TypeError(f"with view='parallel' the policy must be callable on the observation "
                         f"dict, got {type(policy).__name__}; use view='gym' for SB3 models")
@@ -286,9 +282,4 @@ def write_evaluation(report: dict[str, Any], out_dir: str | os.PathLike[str],
                      **extra: Any) -> str:
     """Writes ``evaluation.json`` (atomically) into `out_dir` and returns its path."""
     os.makedirs(out_dir, exist_ok=True)
-    path = os.path.join(os.fspath(out_dir), "evaluation.json")
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump({**extra, **report}, f, indent=1)
-    os.replace(tmp, path)
-    return path
+    return write_json(os.path.join(os.fspath(out_dir), "evaluation.json"), {**extra, **report})

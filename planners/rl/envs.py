@@ -37,8 +37,10 @@ import jax.numpy as jnp
 import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
+from tsymp_env.checks import check_int
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.gym_env import DroneSwarmGymEnv
+from tsymp_env.options import EnvOptions, resolve_options
 from tsymp_env.scenario import Scenario
 
 __all__ = ["HorizonTerminal", "SharedSwarmVecEnv", "make_central_vec_env"]
@@ -69,11 +71,16 @@ class HorizonTerminal(gymnasium.Wrapper):
         return obs, reward, done, False, info
 
 
-def make_central_vec_env(scenario: Scenario, n_envs: int, **env_kwargs: Any) -> DummyVecEnv:
-    """``n_envs`` copies of the centralised Gymnasium view (:class:`HorizonTerminal`)."""
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise ValueError(f"`n_envs` must be an int >= 1, got {n_envs!r}")
-    return DummyVecEnv([lambda: HorizonTerminal(DroneSwarmGymEnv(scenario, **env_kwargs))
+def make_central_vec_env(scenario: Scenario, n_envs: int, *, options: EnvOptions | None = None,
+                         **env_kwargs: Any) -> DummyVecEnv:
+    """``n_envs`` copies of the centralised Gymnasium view (:class:`HorizonTerminal`).
+
+    `options` and `env_kwargs` (fields of :class:`~tsymp_env.options.EnvOptions`) are
+    validated here, once, and shared by the copies.
+    """
+    n_envs = check_int("n_envs", n_envs, minimum=1)
+    options = resolve_options(options, **env_kwargs)
+    return DummyVecEnv([lambda: HorizonTerminal(DroneSwarmGymEnv(scenario, options=options))
                         for _ in range(n_envs)])
 
 
@@ -105,24 +112,27 @@ class SharedSwarmVecEnv(VecEnv):
     Args:
         scenario: The scenario (or a built-in name or JSON path).
         n_copies: Independent copies of the swarm stepped together, >= 1.
-        **env_kwargs: Keyword arguments of ``DroneSwarmEnv`` (dt, rewards weights,
-            disturbances, ...); ``on_collision`` must be "continue".
+        options: The environment's settings (:class:`~tsymp_env.options.EnvOptions`);
+            ``on_collision`` must be "continue" and ``render_mode`` None.
+        **env_kwargs: Fields of ``EnvOptions`` (dt, reward weights, disturbances, ...),
+            overriding `options`.
 
     Raises:
         ValueError: On a bad `n_copies` or ``on_collision="terminate"`` (drones leaving
             mid-episode would leave slots without an episode).
     """
 
-    def __init__(self, scenario: Scenario | str, n_copies: int = 8, **env_kwargs: Any) -> None:
-        if isinstance(n_copies, bool) or not isinstance(n_copies, int) or n_copies < 1:
-            raise ValueError(f"`n_copies` must be an int >= 1, got {n_copies!r}")
-        if env_kwargs.get("on_collision", "continue") != "continue":
+    def __init__(self, scenario: Scenario | str, n_copies: int = 8, *,
+                 options: EnvOptions | None = None, **env_kwargs: Any) -> None:
+        n_copies = check_int("n_copies", n_copies, minimum=1)
+        options = resolve_options(options, **env_kwargs)  # validates the settings
+        if options.terminate_on_collision:
             raise ValueError(f"SharedSwarmVecEnv needs on_collision='continue', got "
-                             f"{env_kwargs['on_collision']!r}")
-        if env_kwargs.get("render_mode") is not None:
+                             f"{options.on_collision!r}")
+        if options.render_mode is not None:
             raise ValueError("SharedSwarmVecEnv does not render; evaluate with "
                              "planners.evaluation (which can write a GIF)")
-        self.env = DroneSwarmEnv(scenario, **env_kwargs)  # validates the arguments
+        self.env = DroneSwarmEnv(scenario, options=options)
         self.scenario = self.env.scenario
         core = self.env._core
         self.n_copies, self.n_agents = n_copies, self.scenario.n_agents
@@ -148,10 +158,11 @@ class SharedSwarmVecEnv(VecEnv):
     def _reset_copies(self) -> np.ndarray:
         s, n = self.scenario, self.n_copies
         starts = np.broadcast_to(s.starts, (n, *s.starts.shape)).astype(np.float64)
-        if self.env.start_jitter > 0:  # as DroneSwarmEnv._reset_arrays, per copy
+        jitter = self.env.options.start_jitter
+        if jitter > 0:  # as DroneSwarmEnv._reset_arrays, per copy
             direction = self._rng.normal(size=starts.shape)
             direction /= np.maximum(np.linalg.norm(direction, axis=-1, keepdims=True), 1e-300)
-            r = self.env.start_jitter * self._rng.uniform(size=(*starts.shape[:2], 1)) ** (
+            r = jitter * self._rng.uniform(size=(*starts.shape[:2], 1)) ** (
                 1.0 / s.dim)
             starts = starts + r * direction
         velocities = np.broadcast_to(s.start_velocities, starts.shape)
@@ -172,7 +183,7 @@ class SharedSwarmVecEnv(VecEnv):
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         s, n, m = self.scenario, self.n_copies, self.n_agents
         u = (np.clip(self._actions, -1.0, 1.0) * s.max_acceleration).reshape(n, m, s.dim)
-        sigma = self.env.action_noise
+        sigma = self.env.options.action_noise
         noise = (self._rng.normal(0.0, sigma, u.shape) if sigma > 0 else np.zeros(u.shape))
         self._state, out = self._step_fn(self._state, jnp.asarray(u, self._dtype),
                                          jnp.asarray(noise, self._dtype))

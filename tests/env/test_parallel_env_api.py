@@ -154,7 +154,7 @@ def test_actions_not_a_dict(env):
     ({"action_noise": float("nan")}, ValueError, r"`action_noise` must be a finite number"),
     ({"wind": [1.0, 2.0, 3.0]}, ValueError, r"`wind` must be a finite vector of shape \(2,\)"),
     ({"wind": [1.0, float("inf")]}, ValueError, r"`wind` must be a finite vector"),
-    ({"wind": ["a", "b"]}, ValueError, r"`wind` must be a numeric vector of shape \(2,\)"),
+    ({"wind": ["a", "b"]}, ValueError, r"`wind` must be a numeric vector of shape \(dim,\)"),
     ({"start_jitter": -0.1}, ValueError, r"`start_jitter` must be a finite number >= 0.0"),
     ({"neighbours": -1}, ValueError, r"`neighbours` must be an int >= 0, got -1"),
     ({"neighbours": 1.5}, ValueError, r"`neighbours` must be an int >= 0, got 1.5"),

@@ -66,7 +66,7 @@ def test_3d_is_two_projections_side_by_side():
 
 def test_bad_inputs():
     s = make_scenario("four_agents")
-    with pytest.raises(ValueError, match=r"`size` must be an int >= 64 pixels, got 10"):
+    with pytest.raises(ValueError, match=r"`size` must be an int >= 64, got 10"):
         Renderer(s, size=10)
     r = Renderer(s, size=128)
     with pytest.raises(ValueError, match=r"`positions` must have shape \(4, 2\)"):
@@ -113,6 +113,8 @@ def test_save_trajectory_gif(tmp_path):
         save_trajectory_gif(s, times, positions[:, :1], tmp_path / "b.gif")
     with pytest.raises(ValueError, match=r"`max_frames` must be an int >= 1"):
         save_trajectory_gif(s, times, positions, tmp_path / "b.gif", max_frames=0)
+    with pytest.raises(ValueError, match=r"`fps` must be a finite number > 0, got 0"):
+        save_trajectory_gif(s, times, positions, tmp_path / "b.gif", fps=0)
 
 
 def test_gif_without_imageio_names_the_extra(tmp_path, monkeypatch):

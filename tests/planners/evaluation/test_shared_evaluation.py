@@ -137,7 +137,7 @@ def test_a_mismatched_plan_is_refused_before_flying():
     ({"start_jitter": float("inf")}, "`start_jitter` must be a finite number >= 0"),
     ({"goal_tolerance": 0.0}, "`goal_tolerance` must be a number > 0"),
     ({"view": "aec"}, "`view` must be one of"),
-    ({"wind": (float("nan"), 0.0)}, "`wind` must be finite"),
+    ({"wind": (float("nan"), 0.0)}, "`wind` must be a finite vector"),
 ])
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
