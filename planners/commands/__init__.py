@@ -24,6 +24,17 @@ def scenario_from_args(args: argparse.Namespace) -> Scenario:
     return make_scenario(args.scenario, n_agents=args.agents, drag=args.drag)
 
 
+def gif_path(text: str) -> str:
+    """The ``--gif OUT.gif`` argument type: a path ending in ``.gif``.
+
+    Raises:
+        argparse.ArgumentTypeError: On another suffix (imageio would write that format).
+    """
+    if not text.lower().endswith(".gif"):
+        raise argparse.ArgumentTypeError(f"--gif must be a path ending in .gif, got {text!r}")
+    return text
+
+
 def require_gif_writer() -> None:
     """Fails before any work when ``--gif`` could not be written (imageio, extra ``render``).
 

@@ -3,11 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import os
 from typing import Any
 
 import numpy as np
 
-from planners.commands import add_scenario_arguments, require_gif_writer, scenario_from_args
+from planners.commands import (
+    add_scenario_arguments,
+    gif_path,
+    require_gif_writer,
+    scenario_from_args,
+)
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.metrics import trajectory_metrics
 
@@ -26,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--policy", choices=("random", "zero"), default="random",
                         help="uniform random accelerations or zero (default random)")
     parser.add_argument("--seed", type=int, default=0, help="seed of env and policy (0)")
-    parser.add_argument("--gif", default=None, metavar="OUT.gif",
+    parser.add_argument("--gif", type=gif_path, default=None, metavar="OUT.gif",
                         help="also write an animated GIF of the rollout (`render` extra)")
     parser.set_defaults(func=run)
 
@@ -78,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     if args.gif:
         from tsymp_env.render import save_trajectory_gif
 
+        os.makedirs(os.path.dirname(os.path.abspath(args.gif)), exist_ok=True)
         path = save_trajectory_gif(scenario, out["times"], out["positions"], args.gif)
         print(f"wrote {path}")
     return 0

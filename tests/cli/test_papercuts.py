@@ -322,3 +322,20 @@ def test_env_throughput_times_the_module_it_found(monkeypatch):
     assert calls == [{"N": 3, "continuous_actions": True, "max_cycles": 25}]
     assert row["module"] == "mpe2.simple_spread_v4" and row["agents"] == 3
     assert row["agent_steps_per_s"] > 0
+
+
+# ---------------------------------------------------------------- --gif paths
+def test_rollout_gif_must_be_a_gif(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["rollout", "--scenario", "single_obstacle", "--gif", "out.png"])
+    assert info.value.code == 2
+    assert "--gif must be a path ending in .gif, got 'out.png'" in capsys.readouterr().err
+
+
+def test_rollout_gif_into_a_new_directory(tmp_path, capsys):
+    pytest.importorskip("imageio")
+    path = tmp_path / "new" / "dir" / "r.gif"
+    assert main(["rollout", "--scenario", "single_obstacle", "--steps", "3", "--gif",
+                 str(path)]) == 0
+    assert path.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
+    assert f"wrote {path}" in capsys.readouterr().out
