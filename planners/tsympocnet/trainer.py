@@ -12,16 +12,19 @@ wherever ``warmup`` is set.
 
 Each chunk of steps is one ``jax.lax.scan`` inside one jitted call whose inputs keep
 their shapes and dtypes across steps, chunks and stages (stage data are traced
-arrays), so the program compiles once per optimizer. Between chunks the Python
-shell updates the progress bar, checks for NaNs, and writes checkpoints from which
-an interrupted run resumes to the same result.
+arrays), so the program compiles once per optimizer. The shell is small steps:
+:func:`plan_tasks` lists the tasks, :func:`run_tasks` runs their chunks (the NaN guard
+is its one check between chunks) and tells the observers of
+:mod:`planners.tsympocnet.observers` (history, progress bar, checkpointer, callback)
+after every chunk, and :func:`train` builds the trainers, restores a checkpoint (an
+interrupted run resumes to the same result) and picks the observers.
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
@@ -30,19 +33,24 @@ import numpy as np
 import optax
 
 from planners.problem import ControlProblem
-from planners.tsympocnet.checkpoint import (
-    CHECKPOINT_NAME,
-    load_checkpoint,
-    read_checkpoint_meta,
-    save_checkpoint,
-)
+from planners.tsympocnet.checkpoint import CHECKPOINT_NAME, load_checkpoint, read_checkpoint_meta
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.init_fit import initial_params
 from planners.tsympocnet.latent import LatentTrajectory, solve_latent
 from planners.tsympocnet.loss import Model, physics_loss, sample_times, uniform_times
+from planners.tsympocnet.observers import (
+    CallbackObserver,
+    Checkpointer,
+    ChunkDone,
+    HistoryRecorder,
+    ProgressBar,
+    RunStart,
+    TrainObserver,
+)
 
-__all__ = ["StageData", "TrainResult", "TrainState", "Trainer", "TrainingDivergedError",
-           "train", "warmup_problem"]
+__all__ = ["ResumePoint", "StageData", "TrainResult", "TrainState", "TrainTask", "Trainer",
+           "TrainingDivergedError", "plan_tasks", "run_tasks", "task_data", "train",
+           "warmup_problem"]
 
 
 class TrainingDivergedError(RuntimeError):
@@ -199,22 +207,34 @@ def _commit(state: TrainState, ok: jax.Array, active: jax.Array | bool, params: 
                           finite=state.finite & (ok | ~jnp.asarray(active)))
 
 
-class _Task(NamedTuple):
+class TrainTask(NamedTuple):
+    """One task of a run: an Adam stage or an L-BFGS polish of one phase."""
+
     phase: str  # "warmup" or "main"
     stage: int
     kind: str  # "adam" or "lbfgs"
     steps: int
 
 
-def _tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[_Task]:
+class ResumePoint(NamedTuple):
+    """Where a checkpointed run continues: the task, its state, the warm-up velocities."""
+
+    task: int
+    state: TrainState
+    warmup_velocities: list[Any] | None
+    history: list[dict[str, Any]]
+
+
+def plan_tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[TrainTask]:
+    """The run's tasks in order: per phase (warm-up first) and stage, Adam then L-BFGS."""
     tasks = []
     phases = (("warmup", config.warmup_adam_steps),) if with_warmup else ()
     for phase, adam_steps in (*phases, ("main", config.adam_steps)):
         for j in range(config.stages):
             if adam_steps:
-                tasks.append(_Task(phase, j, "adam", adam_steps))
+                tasks.append(TrainTask(phase, j, "adam", adam_steps))
             if config.lbfgs_steps:
-                tasks.append(_Task(phase, j, "lbfgs", config.lbfgs_steps))
+                tasks.append(TrainTask(phase, j, "lbfgs", config.lbfgs_steps))
     return tasks
 
 
@@ -231,12 +251,156 @@ def _stage_problem(problem: ControlProblem, stage: int, stages: int,
     return problem.with_boundary(x0, xT)
 
 
+def task_data(trainer: Trainer, task: TrainTask, warm: list[Any] | None) -> StageData:
+    """The stage inputs of `task`: the warm-up problem as is, the main one's moved boundary."""
+    eps, l = trainer.config.schedule()[task.stage]
+    return trainer.stage_data(_task_problem(trainer, task.phase, task.stage, warm), eps, l)
+
+
+def _task_problem(trainer: Trainer, phase: str, stage: int,
+                  warm: list[Any] | None) -> ControlProblem:
+    return (trainer.problem if phase == "warmup" else
+            _stage_problem(trainer.problem, stage, trainer.config.stages, warm))
+
+
+def _history_entry(task: TrainTask, state: TrainState, config: TSympOCNetConfig,
+                   start: float) -> dict[str, Any]:
+    eps, l = config.schedule()[task.stage]
+    return {"phase": task.phase, "stage": task.stage, "kind": task.kind,
+            "step": int(state.step), "loss": float(state.loss),
+            "best_loss": float(state.best_loss), "h_min": float(state.h_min),
+            "eps": eps, "l": l, "time_s": time.perf_counter() - start}
+
+
+def _check_finite(state: TrainState, task: TrainTask, config: TSympOCNetConfig) -> None:
+    """The NaN guard: raises TrainingDivergedError once a step was not finite."""
+    if not bool(state.finite):
+        raise TrainingDivergedError(
+            f"training diverged: the loss became NaN or infinite in the {task.phase} "
+            f"phase, stage {task.stage} ({task.kind}), near step {int(state.step)}; "
+            f"lower `learning_rate` (now {config.learning_rate}), use dtype "
+            f"float64, or check the initial parameters")
+
+
+def _task_result(state: TrainState) -> Any:
+    """A finished task's parameters: the best evaluated ones if any was finite."""
+    return state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
+
+
+def _run_task(tr: Trainer, index: int, task: TrainTask, state: TrainState,
+              warm: list[Any] | None, observers: Sequence[TrainObserver], done: int,
+              start: float) -> tuple[TrainState, int]:
+    """Runs the chunks of one task to its end; returns its state and the run's steps done."""
+    data = task_data(tr, task, warm)
+    chunk, chunk_len = ((tr.adam_chunk, tr.adam_chunk_len) if task.kind == "adam"
+                        else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
+    while int(state.step) < task.steps:
+        before = int(state.step)
+        state = chunk(state, data, jnp.asarray(min(chunk_len, task.steps - before), jnp.int32))
+        _check_finite(state, task, tr.config)
+        ran = int(state.step) - before
+        done += ran
+        report = ChunkDone(index, task, state, _history_entry(task, state, tr.config, start),
+                           ran, done, int(state.step) >= task.steps, warm)
+        for obs in observers:
+            obs.on_chunk(report)
+    return state, done
+
+
+def run_tasks(trainers: dict[str, Trainer], tasks: Sequence[TrainTask], *, key: jax.Array,
+              init_params: Any = None, observers: Sequence[TrainObserver] = (),
+              resume: ResumePoint | None = None,
+              start: float | None = None) -> tuple[Any, list[Any] | None]:
+    """Runs `tasks` chunk by chunk, telling `observers` after every chunk.
+
+    Parameters carry from task to task within a phase; the first task of a phase
+    starts from `init_params` (main phase) or the network's initialisation
+    ``fold_in(key, 1000 + task index)``; task i draws its times from
+    ``fold_in(key, i)``. After the last warm-up task its boundary velocities are
+    taken (they move the main phase's boundary).
+
+    Args:
+        trainers: The compiled trainer of each phase ("warmup", "main") in `tasks`.
+        tasks: The tasks (:func:`plan_tasks`).
+        key: PRNG key of the run.
+        init_params: Parameters of the main phase's first task (None: initialise).
+        observers: Called with ``start``, ``on_chunk`` and ``close``
+            (:mod:`planners.tsympocnet.observers`), in this order.
+        resume: Continue inside a task from a checkpoint.
+        start: ``time.perf_counter()`` of the run's start (for ``time_s``); default now.
+
+    Returns:
+        (parameters of the last task, warm-up boundary velocities or None).
+
+    Raises:
+        TrainingDivergedError: If the loss or gradient becomes non-finite.
+    """
+    start = time.perf_counter() if start is None else start
+    first, state, warm = (0, None, None) if resume is None else resume[:3]
+    done = sum(t.steps for t in tasks[:first]) + (int(state.step) if state is not None else 0)
+    run = RunStart(tuple(tasks), first, sum(t.steps for t in tasks), done)
+    params: Any = None
+    try:
+        for obs in observers:
+            obs.start(run)
+        for index in range(first, len(tasks)):
+            task, tr = tasks[index], trainers[tasks[index].phase]
+            if state is None:
+                if index == 0 or tasks[index - 1].phase != task.phase:
+                    params = (init_params if task.phase == "main" and init_params is not None
+                              else tr.model.init(jax.random.fold_in(key, 1_000 + index)))
+                state = tr.init_state(params, task.kind, jax.random.fold_in(key, index))
+            state, done = _run_task(tr, index, task, state, warm, observers, done, start)
+            params, state = _task_result(state), None
+            if task.phase == "warmup" and (index + 1 == len(tasks)
+                                           or tasks[index + 1].phase != "warmup"):
+                warm = _boundary_velocities(tr, params)
+    finally:
+        for obs in observers:
+            obs.close()
+    return params, warm
+
+
+def _restore(path: str, config: TSympOCNetConfig, tasks: Sequence[TrainTask],
+             trainers: dict[str, Trainer]) -> ResumePoint:
+    """The resume point stored in the checkpoint `path` of a run of `config`."""
+    meta = read_checkpoint_meta(path)
+    if meta.get("config") != config.to_dict() or meta.get("n_tasks") != len(tasks):
+        raise ValueError(f"{path}: the checkpoint was written with another config; "
+                         f"delete it or run without --resume")
+    task = tasks[meta["task"]]
+    tr = trainers[task.phase]
+    template = tr.init_state(tr.model.init(jax.random.PRNGKey(0)), task.kind,
+                             jax.random.PRNGKey(0))
+    state, _ = load_checkpoint(path, template)
+    return ResumePoint(meta["task"], state, meta["warmup_velocities"], meta["history"])
+
+
+def _observers(history: HistoryRecorder, progress: bool, checkpoint: str | None,
+               config: TSympOCNetConfig, n_tasks: int,
+               callback: Callable[[dict[str, Any]], None] | None) -> list[TrainObserver]:
+    """The observers of :func:`train`: history, bar, checkpointer, callback (in this order)."""
+    observers: list[TrainObserver] = [history]
+    if progress:
+        observers.append(ProgressBar())
+    if checkpoint:
+        observers.append(Checkpointer(checkpoint, config.to_dict(), n_tasks,
+                                      config.checkpoint_every, history))
+    if callback is not None:
+        observers.append(CallbackObserver(callback))
+    return observers
+
+
 def train(problem: ControlProblem, config: TSympOCNetConfig,
           model_fn: Callable[[ControlProblem, TSympOCNetConfig], Model], *, key: jax.Array,
           init_params: Any = None, progress: bool = False, checkpoint_dir: str | None = None,
           resume: bool = False, callback: Callable[[dict[str, Any]], None] | None = None
           ) -> TrainResult:
     """Trains `model_fn(problem, config)` on `problem` through every stage.
+
+    Builds the trainers and tasks, restores a checkpoint if asked, and runs
+    :func:`run_tasks` with the observers that the arguments ask for
+    (:mod:`planners.tsympocnet.observers`).
 
     Args:
         problem: The (second-order) control problem of the scenario.
@@ -265,99 +429,23 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
         init_params = initial_params(problem, config, main_model,
                                      key=jax.random.fold_in(key, 2_000))
     with_warmup = config.warmup and init_params is None
-    tasks = _tasks(config, with_warmup)
+    tasks = plan_tasks(config, with_warmup)
     trainers: dict[str, Trainer] = {"main": Trainer(main_model, problem, config)}
-    warm_problem = None
     if with_warmup:
         warm_problem = warmup_problem(problem)
         trainers["warmup"] = Trainer(model_fn(warm_problem, config), warm_problem, config)
     if init_params is not None:
         _check_like(init_params, trainers["main"].model.init, "init_params")
-    schedule = config.schedule()
-    history: list[dict[str, Any]] = []
-    warm: list[Any] | None = None
-    params: Any = None
-    state: TrainState | None = None
-    first = 0
-    if resuming:
-        meta = read_checkpoint_meta(ckpt)
-        if meta.get("config") != config.to_dict() or meta.get("n_tasks") != len(tasks):
-            raise ValueError(f"{ckpt}: the checkpoint was written with another config; "
-                             f"delete it or run without --resume")
-        first, warm, history = meta["task"], meta["warmup_velocities"], meta["history"]
-        task = tasks[first]
-        tr = trainers[task.phase]
-        template = tr.init_state(model_fn(tr.problem, config).init(jax.random.PRNGKey(0)),
-                                 task.kind, jax.random.PRNGKey(0))
-        state, _ = load_checkpoint(ckpt, template)
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-        bar = tqdm(total=sum(t.steps for t in tasks), desc="tsympocnet", unit="step")
-        bar.update(sum(t.steps for t in tasks[:first]) + (int(state.step) if state else 0))
-    done_steps = sum(t.steps for t in tasks[:first]) + (int(state.step) if state else 0)
-    last_saved = done_steps
-    try:
-        for index in range(first, len(tasks)):
-            task = tasks[index]
-            tr = trainers[task.phase]
-            if state is None:
-                task_key = jax.random.fold_in(key, index)
-                if params is None:
-                    params = (init_params if task.phase == "main" and init_params is not None
-                              else tr.model.init(jax.random.fold_in(key, 1_000 + index)))
-                state = tr.init_state(params, task.kind, task_key)
-            eps, l = schedule[task.stage]
-            stage_problem = (tr.problem if task.phase == "warmup" else
-                             _stage_problem(problem, task.stage, config.stages, warm))
-            data = tr.stage_data(stage_problem, eps, l)
-            chunk, chunk_len = ((tr.adam_chunk, tr.adam_chunk_len) if task.kind == "adam"
-                                else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
-            while int(state.step) < task.steps:
-                before = int(state.step)
-                n_active = jnp.asarray(min(chunk_len, task.steps - before), jnp.int32)
-                state = chunk(state, data, n_active)
-                ran = int(state.step) - before
-                done_steps += ran
-                entry = {"phase": task.phase, "stage": task.stage, "kind": task.kind,
-                         "step": int(state.step), "loss": float(state.loss),
-                         "best_loss": float(state.best_loss), "h_min": float(state.h_min),
-                         "eps": eps, "l": l, "time_s": time.perf_counter() - start}
-                history.append(entry)
-                if not bool(state.finite):
-                    raise TrainingDivergedError(
-                        f"training diverged: the loss became NaN or infinite in the {task.phase} "
-                        f"phase, stage {task.stage} ({task.kind}), near step {int(state.step)}; "
-                        f"lower `learning_rate` (now {config.learning_rate}), use dtype "
-                        f"float64, or check the initial parameters")
-                if bar is not None:
-                    bar.update(ran)
-                    bar.set_postfix(stage=f"{task.phase[0]}{task.stage}",
-                                    loss=f"{entry['loss']:.3e}", h_min=f"{entry['h_min']:.2e}")
-                finished = int(state.step) >= task.steps
-                if ckpt and (done_steps - last_saved >= config.checkpoint_every or finished):
-                    save_checkpoint(ckpt, state, {
-                        "config": config.to_dict(), "n_tasks": len(tasks), "task": index,
-                        "warmup_velocities": warm, "history": history})
-                    last_saved = done_steps
-                if callback is not None:
-                    callback(entry)
-            params = state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
-            state = None
-            is_last_warm = (task.phase == "warmup" and
-                            (index + 1 == len(tasks) or tasks[index + 1].phase != "warmup"))
-            if is_last_warm:
-                warm = _boundary_velocities(tr, params)
-                params = None
-    finally:
-        if bar is not None:
-            bar.close()
+    point = _restore(ckpt, config, tasks, trainers) if resuming else None
+    history = HistoryRecorder(point.history if point is not None else None)
+    params, warm = run_tasks(
+        trainers, tasks, key=key, init_params=init_params, resume=point, start=start,
+        observers=_observers(history, progress, ckpt, config, len(tasks), callback))
     main = trainers["main"]
-    eps, l = schedule[-1]
-    data = main.stage_data(_stage_problem(problem, config.stages - 1, config.stages, warm), eps, l)
-    iterations = sum(t.steps for t in tasks)
+    eps, l = config.schedule()[-1]
+    data = main.stage_data(_task_problem(main, "main", config.stages - 1, warm), eps, l)
     return TrainResult(params=params, model=main.model, problem=problem, data=data,
-                       history=history, iterations=iterations,
+                       history=history.entries, iterations=sum(t.steps for t in tasks),
                        runtime_s=time.perf_counter() - start, warmup_velocities=warm)
 
 

@@ -1,4 +1,5 @@
-"""Trainer: compiles once, solves the unconstrained LQR, resumes exactly, stops on NaN, warms up."""
+"""Trainer: compiles once, solves the unconstrained LQR, resumes exactly, stops on NaN, warms up,
+tells its observers."""
 
 import jax
 import jax.numpy as jnp
@@ -8,7 +9,7 @@ import pytest
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.loss import tsympocnet_model
-from planners.tsympocnet.trainer import Trainer, TrainingDivergedError, train
+from planners.tsympocnet.trainer import Trainer, TrainingDivergedError, plan_tasks, run_tasks, train
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -154,3 +155,40 @@ def test_resume_inside_lbfgs_polish_equals_uninterrupted(tmp_path):
     for a, b in zip(jax.tree_util.tree_leaves(full.params),
                     jax.tree_util.tree_leaves(resumed.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+class _Recorder:
+    """An observer that logs its calls; raises in on_chunk number `stop_at` if given."""
+
+    def __init__(self, stop_at: int | None = None):
+        self.calls, self.stop_at = [], stop_at
+
+    def start(self, run):
+        self.calls.append(("start", run.total_steps, run.done_steps))
+
+    def on_chunk(self, chunk):
+        self.calls.append(("chunk", chunk.index, chunk.ran, chunk.done_steps, chunk.finished))
+        if len(self.calls) - 1 == self.stop_at:
+            raise KeyboardInterrupt
+
+    def close(self):
+        self.calls.append(("close",))
+
+
+def test_observers_see_start_every_chunk_and_close_even_when_stopped():
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    cfg = TINY.replace(adam_steps=25)  # chunks of 10, 10, 5 per stage
+    tr = Trainer(tsympocnet_model(prob, cfg), prob, cfg)
+    tasks = plan_tasks(cfg, with_warmup=False)
+    rec = _Recorder()
+    params, warm = run_tasks({"main": tr}, tasks, key=jax.random.PRNGKey(0), observers=[rec])
+    assert warm is None and params is not None
+    assert rec.calls[0] == ("start", 50, 0) and rec.calls[-1] == ("close",)
+    chunks = rec.calls[1:-1]
+    assert [c[1:3] for c in chunks] == [(0, 10), (0, 10), (0, 5), (1, 10), (1, 10), (1, 5)]
+    assert [c[3] for c in chunks] == [10, 20, 25, 35, 45, 50]  # steps done of the run
+    assert [c[4] for c in chunks] == [False, False, True] * 2  # the last chunk ends a task
+    stopping = _Recorder(stop_at=2)
+    with pytest.raises(KeyboardInterrupt):
+        run_tasks({"main": tr}, tasks, key=jax.random.PRNGKey(0), observers=[stopping])
+    assert len(stopping.calls) == 4 and stopping.calls[-1] == ("close",)
