@@ -62,8 +62,14 @@ import numpy as np
 from planners.pipeline import plan_scenario
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.presets import preset
-from planners.validation.rotated import quarter_turn, validate_by_rotation
 from planners.validation.shooting import validate_by_shooting
+from planners.validation.symmetry import (
+    min_pair_constraint,
+    quarter_turn_symmetry,
+    rotated_check,
+    rotated_eps_scales,
+    warmup_symmetry,
+)
 from tsymp_env.builtins import make_scenario
 
 PUBLISHED = {  # ORIGINAL_CODE.md section 7: (runtime s, L, D) mean and std
@@ -74,7 +80,6 @@ PUBLISHED = {  # ORIGINAL_CODE.md section 7: (runtime s, L, D) mean and std
 }
 LOWER_BOUND = {8: 0.072, 16: 0.132}  # straight rest-to-rest cubics, collisions ignored
 GAP_TARGET = 1e-2
-QUARTER_TURN = quarter_turn(-1)  # (x, y) -> (y, -x), clockwise
 
 
 def circle_config(name: str, args: argparse.Namespace) -> TSympOCNetConfig:
@@ -98,31 +103,6 @@ def four_config(args: argparse.Namespace) -> TSympOCNetConfig:
     if not args.four_config:
         return cfg
     return TSympOCNetConfig.from_dict(args.four_config, source="--four-config", base=cfg)
-
-
-def rotated_eps_scales(cfg: TSympOCNetConfig) -> dict[float, str]:
-    """The eps factors of the rotated validation for `cfg`'s penalty, each with its meaning.
-
-    "max": the paper's literal eps, and eps/4, the exact one for a symmetric plan (the
-    four drones tie in the max and share its force; see
-    :mod:`planners.validation.rotated`). "sum": every drone feels its own constraints
-    at the full eps, so while the pairs stay beyond the cut-off the four-drone problem
-    separates and eps (not eps/4) is exact; eps/4 would be the wrong problem.
-    """
-    if cfg.penalty == "max":
-        return {1.0: "paper's recipe (final eps); not exact under the max penalty's tie",
-                0.25: "exact for a symmetric plan under the max penalty (four-way tie)"}
-    if cfg.penalty == "sum":
-        return {1.0: "exact under the sum penalty while every pair is beyond the cut-off"}
-    raise ValueError(f"no rotated validation rule for penalty {cfg.penalty!r}")
-
-
-def min_pair_constraint(plan: Any) -> float:
-    """min over the plan's times of the pair constraints h (radius inflated by the margin)."""
-    radius = plan.scenario.radius + plan.margin
-    w = np.asarray(plan.positions, np.float64)
-    i, j = np.triu_indices(w.shape[1], 1)
-    return float(np.min(np.linalg.norm(w[:, i] - w[:, j], axis=-1) - 2.0 * radius))
 
 
 def room_config(method: str, args: argparse.Namespace) -> TSympOCNetConfig:
@@ -149,18 +129,6 @@ def shooting_check(plan: Any) -> dict[str, Any]:
             break
     out["agrees"] = bool(out["converged"] and out["max_position_gap"] < GAP_TARGET)
     return out
-
-
-def symmetry(positions: np.ndarray, velocities: np.ndarray) -> dict[str, Any]:
-    """Quarter-turn symmetry error and turning sense of a four-drone trajectory (K, 4, 2)."""
-    rotated = positions @ QUARTER_TURN.T
-    error = float(np.max(np.linalg.norm(np.roll(positions, -1, axis=1) - rotated, axis=-1)))
-    mid = len(positions) // 2
-    w, v = positions[mid], velocities[mid]
-    spin = w[:, 0] * v[:, 1] - w[:, 1] * v[:, 0]
-    same_sense = bool(np.all(spin > 0) or np.all(spin < 0))
-    return {"symmetry_error": error, "same_turning_sense": same_sense,
-            "symmetric_rotating": bool(error < 0.05 and same_sense)}
 
 
 def run_plan(scenario: Any, method: str, cfg: TSympOCNetConfig, seed: int,
@@ -196,37 +164,6 @@ def part_single(args: argparse.Namespace, log: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def warmup_symmetry(plan: Any) -> float | None:
-    """max_i |v_{i+1} - R v_i| of the warm-up's boundary velocities (None without warm-up).
-
-    The first-order warm-up fixes the Newtonian problem's first boundary velocities, so
-    a symmetric rotating warm-up is what steers the main phase to the symmetric solution.
-    """
-    warm = plan.meta.warmup_velocities
-    if not warm:
-        return None
-    return velocity_symmetry_error(np.reshape(warm, (2, 4, 2)))  # (t = 0, T), drones, xy
-
-
-def velocity_symmetry_error(v: Any) -> float:
-    """max_i |v_{i+1} - R v_i| over four drones' vectors `v`, shape (..., 4, 2)."""
-    v = np.asarray(v, np.float64)
-    return float(np.max(np.linalg.norm(np.roll(v, -1, axis=-2) - v @ QUARTER_TURN.T, axis=-1)))
-
-
-def rotated_check(plan: Any, eps_scale: float, meaning: str = "") -> dict[str, Any]:
-    """The paper's validation: one drone shot (circle, no pairs), rotated, against the plan."""
-    rep = validate_by_rotation(plan, eps_scale=eps_scale)
-    return {"eps_scale": eps_scale, "eps_meaning": meaning, "converged": rep.converged,
-            "max_position_gap": rep.max_position_gap,
-            "agent_gaps": rep.agent_gaps.tolist(), "plan_asymmetry": rep.plan_asymmetry,
-            "segments": rep.segments, "residual_norm": rep.residual_norm,
-            "initial_residual_norm": rep.initial_residual_norm, "iterations": rep.iterations,
-            "eps": rep.eps, "l": rep.l, "four_times_single_cost": 4 * rep.single_cost,
-            "runtime_s": rep.runtime_s, "message": rep.message,
-            "agrees": bool(rep.converged and rep.max_position_gap < GAP_TARGET)}
-
-
 def part_four(args: argparse.Namespace, log: Any,
               on_row: Any = None) -> list[dict[str, Any]]:
     cfg = four_config(args)
@@ -237,14 +174,14 @@ def part_four(args: argparse.Namespace, log: Any,
     for seed in range(args.seed_start, args.seed_start + args.four_seeds):
         plan, wall = run_plan(scenario, "tsympocnet", cfg, seed)
         row = {"seed": seed, "warmup": cfg.warmup, **metrics_row(plan, wall),
-               **symmetry(plan.positions, plan.velocities),
+               **quarter_turn_symmetry(plan.positions, plan.velocities)._asdict(),
                "warmup_velocity_symmetry_error": warmup_symmetry(plan)}
         row["penalty"] = cfg.penalty
         row["min_pair_constraint"] = min_pair_constraint(plan)
         if cfg.penalty == "sum":
             row["penalty_cutoff"] = cfg.penalty_cutoff
             row["pairs_beyond_cutoff"] = bool(row["min_pair_constraint"] > cfg.penalty_cutoff)
-        row["rotated_shooting"] = {f"eps_x{s:g}": rotated_check(plan, s, m)
+        row["rotated_shooting"] = {f"eps_x{s:g}": rotated_check(plan, s, m, gap_target=GAP_TARGET)
                                    for s, m in scales.items()}
         row["rotated_exact_key"] = f"eps_x{exact:g}"
         row["shooting"] = shooting_check(plan) if args.shoot_four else None

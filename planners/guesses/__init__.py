@@ -11,10 +11,26 @@ times sin^2(pi t / T) (:func:`bump_paths`). Two ways to pick the offsets:
 - the "slots" (:func:`slot_offsets`): prioritised planning, drone by drone, over lattice
   offsets that keep every path clear of the obstacles and of the drones placed before
   it (the 3-D swarm's guess).
+
+Beside them: the grid router for 2-D and 3-D (:mod:`planners.guesses.grid`: the
+TSympOCNet maze routes and the IPOPT baseline's grid guess), the timing both use
+(:mod:`planners.guesses.timing`: the Hermite basis and its rest-to-rest profile
+3 tau^2 - 2 tau^3), and plans known in closed form (:mod:`planners.guesses.closed_form`).
 """
 
 from planners.guesses.closed_form import cubic_plan, held_control_plan
-from planners.guesses.grid import best_routes, grid_routes, route_cost, route_states, smooth_route
+from planners.guesses.grid import (
+    best_routes,
+    grid_edges,
+    grid_points,
+    grid_routes,
+    nearest_free,
+    polyline_at,
+    route_cost,
+    route_states,
+    shortest_grid_paths,
+    smooth_route,
+)
 from planners.guesses.paths import (
     bump_paths,
     hermite_paths,
@@ -23,7 +39,9 @@ from planners.guesses.paths import (
     roundabout_paths,
 )
 from planners.guesses.slots import slot_offsets
+from planners.guesses.timing import hermite_basis, rest_to_rest
 
-__all__ = ["best_routes", "bump_paths", "cubic_plan", "grid_routes", "held_control_plan",
-           "hermite_paths", "right_normals", "roundabout_offsets", "roundabout_paths",
-           "route_cost", "route_states", "slot_offsets", "smooth_route"]
+__all__ = ["best_routes", "bump_paths", "cubic_plan", "grid_edges", "grid_points", "grid_routes",
+           "held_control_plan", "hermite_basis", "hermite_paths", "nearest_free", "polyline_at",
+           "rest_to_rest", "right_normals", "roundabout_offsets", "roundabout_paths",
+           "route_cost", "route_states", "shortest_grid_paths", "slot_offsets", "smooth_route"]

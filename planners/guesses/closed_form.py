@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from planners.guesses.paths import hermite_paths
 from planners.plan import Plan, PlanMeta
 from tsymp_env.scenario import Scenario
 
@@ -21,22 +22,15 @@ __all__ = ["cubic_plan", "held_control_plan"]
 
 def cubic_plan(scenario: Scenario, n_points: int = 2001, *, margin: float = 0.0) -> Plan:
     """The cubic Hermite plan of `scenario` on `n_points` uniform times."""
-    tau = scenario.horizon
-    t = np.linspace(0.0, tau, n_points)[:, None, None]
-    w0, wT = scenario.starts[None], scenario.goals[None]
-    v0, vT = scenario.start_velocities[None], scenario.goal_velocities[None]
-    # w(t) = a + b t + c t^2 + d t^3 with the four boundary conditions.
-    a, b = w0, v0
-    c = (3 * (wT - w0) - (2 * v0 + vT) * tau) / tau**2
-    d = (2 * (w0 - wT) + (v0 + vT) * tau) / tau**3
-    w = a + b * t + c * t**2 + d * t**3
-    v = b + 2 * c * t + 3 * d * t**2
-    acc = 2 * c + 6 * d * t
+    T = scenario.horizon
+    t = np.linspace(0.0, T, n_points)
+    ends = (scenario.starts, scenario.goals, scenario.start_velocities, scenario.goal_velocities)
+    w, v, acc, jerk = hermite_paths(*ends, T, t / T, derivatives=3)
     u = acc + scenario.drag * v * np.abs(v)
-    p_w = np.broadcast_to(-6 * d, u.shape)
+    p_w = -jerk
     meta = PlanMeta(scenario=scenario.to_dict(), planner="cubic", config={}, metrics={},
                     margin=margin)
-    return Plan(times=t[:, 0, 0], positions=w, velocities=v, controls=u,
+    return Plan(times=t, positions=w, velocities=v, controls=u,
                 costates=np.concatenate([p_w, u], axis=-1), meta=meta)
 
 

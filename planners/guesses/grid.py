@@ -1,11 +1,20 @@
 """Grid routes: shortest paths through the free space of a scenario, smoothed and timed.
 
-1. :func:`grid_routes`: for each drone a shortest path on a grid of the free space (cells
-   whose clearance to every obstacle and wall is >= `margin`), with a cost that prefers
-   the middle of corridors and, for later drones, cells away from the routes already taken;
-   :func:`best_routes` tries the routing orders and keeps the cheapest timed routes;
-2. :func:`smooth_route`: Laplacian smoothing that never moves a point into an obstacle;
-3. :func:`route_states`: the routes timed by the rest-to-rest cubic of arc length.
+One grid router for 2-D and 3-D serves both planners' grid guesses:
+
+- :func:`grid_points`, :func:`grid_edges`, :func:`nearest_free` and
+  :func:`shortest_grid_paths`: the grid (its points, its 8- or 26-connected edges
+  between free cells) and Dijkstra's shortest paths on it;
+- :func:`grid_routes` (TSympOCNet's ``routes`` guess): for each drone a shortest path
+  on a grid of the free space (cells whose clearance to every obstacle and wall is >=
+  `margin`), with a cost that prefers the middle of corridors and, for later drones,
+  cells away from the routes already taken; :func:`best_routes` tries the routing
+  orders and keeps the cheapest timed routes; :func:`smooth_route` smooths a route
+  without moving a point into an obstacle;
+- :func:`polyline_at` and :func:`route_states`: the routes timed by the rest-to-rest
+  cubic of arc length (:func:`planners.guesses.timing.rest_to_rest`). The IPOPT
+  baseline's grid guess (:func:`planners.baselines.collocation.grid_path_guess`) uses
+  the same router and timing.
 """
 
 from __future__ import annotations
@@ -20,10 +29,12 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from planners.guesses.timing import rest_to_rest
 from planners.problem import ControlProblem
 from tsymp_env.geometry import static_clearances
 
-__all__ = ["best_routes", "grid_routes", "route_cost", "route_states", "smooth_route"]
+__all__ = ["best_routes", "grid_edges", "grid_points", "grid_routes", "nearest_free",
+           "polyline_at", "route_cost", "route_states", "shortest_grid_paths", "smooth_route"]
 
 _static_clearances = jax.jit(static_clearances)
 
@@ -33,6 +44,78 @@ def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
     return np.asarray(_static_clearances(jnp.asarray(points), problem.geometry, problem.radius))
 
 
+def grid_points(axes: list[np.ndarray]) -> np.ndarray:
+    """The points of the grid with coordinates `axes` (one 1-D array per dimension).
+
+    Returns:
+        Shape (prod of the axes' lengths, dim), the last axis varying fastest.
+    """
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(axes))
+
+
+def grid_edges(shape: tuple[int, ...], free: np.ndarray, spacing: float
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Directed edges between neighbouring free cells: 8-connected in 2-D, 26 in 3-D.
+
+    Args:
+        shape: Cells per axis of the grid (as :func:`grid_points` orders them).
+        free: Whether each cell is free, shape (prod(shape),).
+        spacing: Cell size; an edge's length is `spacing` times its offset's norm.
+
+    Returns:
+        Sources, destinations and lengths of the edges, each shape (E,), both directions
+        of every edge listed (offset by offset in ``np.ndindex`` order).
+    """
+    index = np.arange(int(np.prod(shape))).reshape(shape)
+    rows, cols, lengths = [], [], []
+    for off in np.ndindex(*(3,) * len(shape)):
+        off = np.array(off) - 1
+        if not off.any():
+            continue
+        src = index[tuple(slice(max(0, -o), n - max(0, o)) for o, n in zip(off, shape))].ravel()
+        dst = index[tuple(slice(max(0, o), n - max(0, -o)) for o, n in zip(off, shape))].ravel()
+        ok = free[src] & free[dst]
+        rows.append(src[ok]), cols.append(dst[ok])
+        lengths.append(np.full(ok.sum(), spacing * np.linalg.norm(off)))
+    return np.concatenate(rows), np.concatenate(cols), np.concatenate(lengths)
+
+
+def nearest_free(points: np.ndarray, free: np.ndarray, p: np.ndarray) -> tuple[int, float]:
+    """The free grid point nearest to `p` (the first on a tie) and its distance."""
+    d2 = np.where(free, np.sum((points - p) ** 2, axis=1), np.inf)
+    i = int(np.argmin(d2))
+    return i, float(np.sqrt(d2[i]))
+
+
+def shortest_grid_paths(n_points: int, edges: tuple[np.ndarray, np.ndarray, np.ndarray],
+                        sources: list[int], targets: list[int]) -> list[np.ndarray | None]:
+    """Dijkstra's shortest path from each source to its target.
+
+    Args:
+        n_points: Number of grid points.
+        edges: Sources, destinations and weights of the directed edges, each shape (E,).
+        sources: One grid index per path.
+        targets: One grid index per path.
+
+    Returns:
+        Per path the grid indices from source to target, or None if it is unreachable.
+    """
+    rows, cols, weights = edges
+    graph = coo_matrix((weights, (rows, cols)), shape=(n_points, n_points)).tocsr()
+    dist, pred = dijkstra(graph, indices=list(sources), return_predecessors=True)
+    dist, pred = np.atleast_2d(dist), np.atleast_2d(pred)
+    paths: list[np.ndarray | None] = []
+    for k, (s, g) in enumerate(zip(sources, targets)):
+        if not np.isfinite(dist[k, g]):
+            paths.append(None)
+            continue
+        path = [int(g)]
+        while path[-1] != s:
+            path.append(int(pred[k, path[-1]]))
+        paths.append(np.array(path[::-1]))
+    return paths
+
+
 def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 0.01,
                 centre_weight: float = 2.0, avoid_weight: float = 20.0,
                 avoid_radius: float = 0.05, order: list[int] | None = None
@@ -40,7 +123,7 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
     """A shortest grid path from every drone's start to its goal.
 
     Args:
-        problem: A 2-D control problem with a room (its radius, geometry, x0, xT).
+        problem: A 2-D or 3-D control problem with a room (its radius, geometry, x0, xT).
         margin: Clearance kept on top of the drone radius (cells closer are blocked).
         cell: Grid spacing.
         centre_weight: Extra cost per unit length, scaled by exp(-clearance / 0.02),
@@ -51,72 +134,55 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
         order: The order in which the drones are routed (default 0, 1, ...).
 
     Returns:
-        One polyline per drone, shape (k_i, 2), from its start to its goal.
+        One polyline per drone, shape (k_i, dim), from its start to its goal.
 
     Raises:
-        ValueError: If the problem is not 2-D with a room, or a drone's start or goal
-            cannot be joined on the grid (try a smaller `margin` or `cell`).
+        ValueError: If the problem has no room, `cell` or `margin` is out of range,
+            `order` is not a permutation, or a drone's start or goal cannot be joined on
+            the grid (try a smaller `margin` or `cell`).
     """
-    if problem.dim != 2 or problem.geometry.room is None:
-        raise ValueError(f"initial guess 'routes' needs a 2-D problem with a room (walls), "
-                         f"got dim {problem.dim} and room {problem.geometry.room!r}")
+    if problem.geometry.room is None:
+        raise ValueError(f"initial guess 'routes' needs a problem with a room (walls), "
+                         f"got room {problem.geometry.room!r}")
     if not (cell > 0 and margin >= 0):
         raise ValueError(f"`cell` must be > 0 and `margin` >= 0, got {cell!r}, {margin!r}")
-    room = np.asarray(problem.geometry.room, np.float64)
-    lo, hi = room[:, 0] + problem.radius, room[:, 1] - problem.radius
-    nx, ny = (np.floor((hi - lo) / cell).astype(int) + 1)
-    xs, ys = lo[0] + cell * np.arange(nx), lo[1] + cell * np.arange(ny)
-    pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-    clear = _free_clearance(pts, problem)
-    free = clear >= margin
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    steps = [(1, 0), (0, 1), (1, 1), (1, -1)]
-    rows, cols, lengths = [], [], []
-    for dx, dy in steps:
-        x0, x1, y0, y1 = max(0, -dx), nx - max(0, dx), max(0, -dy), ny - max(0, dy)
-        a, b = idx[x0:x1, y0:y1], idx[x0 + dx: x1 + dx, y0 + dy: y1 + dy]
-        a, b = a.ravel(), b.ravel()
-        ok = free[a] & free[b]
-        rows.append(a[ok]), cols.append(b[ok])
-        lengths.append(np.full(ok.sum(), cell * np.hypot(dx, dy)))
-    rows, cols, lengths = map(np.concatenate, (rows, cols, lengths))
-    cell_cost = 1.0 + centre_weight * np.exp(-np.maximum(clear, 0.0) / 0.02)
-    routes: dict[int, np.ndarray] = {}
-    near = np.zeros(nx * ny)
-    starts = np.asarray(problem.positions(problem.x0))
-    goals = np.asarray(problem.positions(problem.xT))
     order = list(range(problem.n_agents)) if order is None else [int(i) for i in order]
     if sorted(order) != list(range(problem.n_agents)):
         raise ValueError(f"`order` must be a permutation of 0..{problem.n_agents - 1}, "
                          f"got {order!r}")
+    room = np.asarray(problem.geometry.room, np.float64)
+    lo, hi = room[:, 0] + problem.radius, room[:, 1] - problem.radius
+    shape = tuple(int(n) for n in np.floor((hi - lo) / cell).astype(int) + 1)
+    pts = grid_points([lo[a] + cell * np.arange(n) for a, n in enumerate(shape)])
+    clear = _free_clearance(pts, problem)
+    free = clear >= margin
+    rows, cols, lengths = grid_edges(shape, free, cell)
+    cell_cost = 1.0 + centre_weight * np.exp(-np.maximum(clear, 0.0) / 0.02)
+    routes: dict[int, np.ndarray] = {}
+    near = np.zeros(len(pts))
+    starts = np.asarray(problem.positions(problem.x0))
+    goals = np.asarray(problem.positions(problem.xT))
     for i in order:
         weight = cell_cost + avoid_weight * near
         w = lengths * 0.5 * (weight[rows] + weight[cols])
-        graph = coo_matrix((np.concatenate([w, w]), (np.concatenate([rows, cols]),
-                                                     np.concatenate([cols, rows]))),
-                           shape=(nx * ny, nx * ny)).tocsr()
         start, goal = starts[i], goals[i]
         # The ends may sit closer to a wall than `margin` (the maze's corners are 5 mm
         # from the room walls): join them to the nearest free cell within reach.
-        ds = np.where(free, np.linalg.norm(pts - start, axis=1), np.inf)
-        dg = np.where(free, np.linalg.norm(pts - goal, axis=1), np.inf)
-        s, g = int(np.argmin(ds)), int(np.argmin(dg))
+        (s, ds), (g, dg) = nearest_free(pts, free, start), nearest_free(pts, free, goal)
         reach = margin + 2.0 * cell
-        dist, pred = dijkstra(graph, indices=s, return_predecessors=True)
-        if ds[s] > reach or dg[g] > reach or not np.isfinite(dist[g]):
+        (path,) = shortest_grid_paths(len(pts), (rows, cols, w), [s], [g])
+        if ds > reach or dg > reach or path is None:
             raise ValueError(f"drone {i}: no grid path from {start.tolist()} to {goal.tolist()} "
                              f"with margin {margin!r} and cell {cell!r}; lower them")
-        path = [g]
-        while path[-1] != s:
-            path.append(int(pred[path[-1]]))
-        route = np.concatenate([start[None], pts[path[::-1]], goal[None]])
+        route = np.concatenate([start[None], pts[path], goal[None]])
         routes[i] = route
         d = np.min(np.linalg.norm(pts[:, None] - route[None, ::2], axis=-1), axis=1)
         near = np.maximum(near, (d < avoid_radius).astype(np.float64))
     return [routes[i] for i in range(problem.n_agents)]
 
 
-def _resample(route: np.ndarray, n: int) -> np.ndarray:
+def _resample_by_arc_length(route: np.ndarray, n: int) -> np.ndarray:
+    """`n` points of the polyline `route` (k, dim), evenly spaced in arc length."""
     seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     keep = np.concatenate([[True], seg > 1e-12])
@@ -124,48 +190,66 @@ def _resample(route: np.ndarray, n: int) -> np.ndarray:
     u = np.linspace(0.0, s[-1], n)
     return np.stack([np.interp(u, s, route[:, k]) for k in range(route.shape[1])], axis=-1)
 
-
 def smooth_route(route: np.ndarray, problem: ControlProblem, *, margin: float = 0.005,
                  n_points: int = 200, iterations: int = 300) -> np.ndarray:
     """A smoothed copy of `route` (ends fixed) that keeps every point's clearance >= margin.
 
     Args:
-        route: Polyline, shape (k, 2).
+        route: Polyline, shape (k, dim).
         problem: The problem whose obstacles and walls (with its radius) the route avoids.
         margin: Clearance on top of the drone radius a point may not go below.
         n_points: Points of the (arc-length resampled) output.
         iterations: Laplacian smoothing sweeps (a point's move is undone if it would
             break `margin`).
     """
-    r = _resample(np.asarray(route, np.float64), n_points)
+    r = _resample_by_arc_length(np.asarray(route, np.float64), n_points)
     for _ in range(iterations):
         new = r.copy()
         new[1:-1] = 0.5 * r[1:-1] + 0.25 * (r[:-2] + r[2:])
         ok = _free_clearance(new, problem) >= margin
         ok[[0, -1]] = True
         r = np.where(ok[:, None], new, r)
-        r = _resample(r, n_points)
+        r = _resample_by_arc_length(r, n_points)
     return r
+
+
+def polyline_at(route: np.ndarray, fractions: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, float]:
+    """Points at the given fractions of a polyline's arc length, and its tangents there.
+
+    Args:
+        route: Polyline, shape (k, dim), k >= 2.
+        fractions: Fractions of the arc length in [0, 1], shape (K,).
+
+    Returns:
+        Positions and unit tangents (zero-length segments give a zero tangent), each shape
+        (K, dim), and the polyline's arc length.
+    """
+    seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    target = fractions * s[-1]
+    k = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(seg) - 1)
+    a = np.clip((target - s[k]) / np.maximum(seg[k], 1e-12), 0.0, 1.0)
+    positions = route[k] + a[:, None] * (route[k + 1] - route[k])
+    tangents = (route[k + 1] - route[k]) / np.maximum(seg[k], 1e-12)[:, None]
+    return positions, tangents, float(s[-1])
 
 
 def route_states(routes: list[np.ndarray], times: np.ndarray, horizon: float) -> np.ndarray:
     """States x = (positions, velocities), shape (N, 2 M d), moving along `routes`.
 
-    Every drone covers its route's arc length S as S (3 tau^2 - 2 tau^3), tau = t / T:
-    at rest at both ends.
+    Every drone covers its route's arc length S as S s(t / T), the rest-to-rest cubic
+    s(tau) = 3 tau^2 - 2 tau^3 (:func:`planners.guesses.timing.rest_to_rest`): at rest
+    at both ends.
     """
     tau = np.asarray(times, np.float64) / horizon
-    frac, dfrac = 3 * tau**2 - 2 * tau**3, (6 * tau - 6 * tau**2) / horizon
+    frac, dfrac = rest_to_rest(tau)
+    dfrac = dfrac / horizon
     pos, vel = [], []
     for route in routes:
-        seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
-        s = np.concatenate([[0.0], np.cumsum(seg)])
-        target = frac * s[-1]
-        k = np.clip(np.searchsorted(s, target, side="right") - 1, 0, len(seg) - 1)
-        a = np.clip((target - s[k]) / np.maximum(seg[k], 1e-12), 0.0, 1.0)
-        pos.append(route[k] + a[:, None] * (route[k + 1] - route[k]))
-        tangent = (route[k + 1] - route[k]) / np.maximum(seg[k], 1e-12)[:, None]
-        vel.append(tangent * (dfrac * s[-1])[:, None])
+        w, tangent, length = polyline_at(route, frac)
+        pos.append(w)
+        vel.append(tangent * (dfrac * length)[:, None])
     n = len(times)
     return np.concatenate([np.stack(pos, 1).reshape(n, -1), np.stack(vel, 1).reshape(n, -1)],
                           axis=-1)

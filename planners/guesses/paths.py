@@ -4,28 +4,41 @@ from __future__ import annotations
 
 import numpy as np
 
+from planners.guesses.timing import hermite_basis
+
 __all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_offsets",
            "roundabout_paths"]
 
 
 def hermite_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
-                  horizon: float, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                  horizon: float, tau: np.ndarray, *, derivatives: int = 1
+                  ) -> tuple[np.ndarray, ...]:
     """Cubic Hermite paths through the boundary states.
 
     Args:
         w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
         horizon: T.
         tau: Normalised times t / T in [0, 1], shape (K,).
+        derivatives: Highest time derivative returned, 1 to 3.
 
     Returns:
-        Positions and velocities, each shape (K, M, dim).
+        Positions, velocities and, with `derivatives` 2 or 3, accelerations and the
+        (constant) jerk, each shape (K, M, dim).
+
+    Raises:
+        ValueError: If `derivatives` is not 1, 2 or 3.
     """
+    if derivatives not in (1, 2, 3):
+        raise ValueError(f"`derivatives` must be 1, 2 or 3, got {derivatives!r}")
     T, t = horizon, np.asarray(tau, np.float64)[:, None, None]
-    h = (2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t, -2 * t**3 + 3 * t**2, t**3 - t**2)
-    dh = (6 * t**2 - 6 * t, 3 * t**2 - 4 * t + 1, -6 * t**2 + 6 * t, 3 * t**2 - 2 * t)
+    h, dh = hermite_basis(t), hermite_basis(t, 1)
     w = h[0] * w0 + h[1] * T * v0 + h[2] * wT + h[3] * T * vT
     v = (dh[0] * w0 + dh[2] * wT) / T + dh[1] * v0 + dh[3] * vT
-    return w, v
+    out = [w, v]
+    for order in range(2, derivatives + 1):
+        b = hermite_basis(t, order)
+        out.append((b[0] * w0 + b[2] * wT) / T**order + (b[1] * v0 + b[3] * vT) / T**(order - 1))
+    return tuple(out)
 
 
 def right_normals(delta: np.ndarray) -> np.ndarray:

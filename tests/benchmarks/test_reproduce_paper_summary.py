@@ -1,44 +1,13 @@
-"""The paper-reproduction benchmark's measurable tests (symmetry, summary, table, flags)."""
+"""The paper-reproduction benchmark's own tests (summary, table, flags, saved rows)."""
 
 from __future__ import annotations
 
-import numpy as np
+import json
+
 import pytest
 from scripts import load_script
 
 rp = load_script("benchmarks/reproduce_paper.py")
-
-CORNERS = np.array([[-0.5, 0.5], [0.5, 0.5], [0.5, -0.5], [-0.5, -0.5]])
-
-
-def rotating_solution(twist: float) -> tuple[np.ndarray, np.ndarray]:
-    """Four drones related by quarter turns: each goes to the opposite corner on an arc."""
-    t = np.linspace(0.0, 1.0, 101)[:, None]
-    angle = np.pi * t * twist
-    base = CORNERS[0] * (1 - 2 * t)  # straight through the centre
-    bend = np.stack([np.cos(angle[:, 0]), np.sin(angle[:, 0])], -1) * 0.2 * np.sin(np.pi * t)
-    w0 = base + bend
-    w = np.stack([w0 @ np.linalg.matrix_power(rp.QUARTER_TURN, i).T for i in range(4)], 1)
-    return w, np.gradient(w, t[:, 0], axis=0)
-
-
-def test_quarter_turn_maps_each_start_to_the_next() -> None:
-    np.testing.assert_allclose(CORNERS @ rp.QUARTER_TURN.T, np.roll(CORNERS, -1, axis=0))
-
-
-def test_symmetric_solution_is_detected() -> None:
-    w, v = rotating_solution(1.0)
-    out = rp.symmetry(w, v)
-    assert out["symmetry_error"] < 1e-12 and out["symmetric_rotating"]
-
-
-def test_one_pair_waiting_is_not_symmetric() -> None:
-    w, v = rotating_solution(1.0)
-    w = w.copy()
-    w[:, 1::2] = w[np.clip(np.arange(len(w)) - 20, 0, None)][:, 1::2]  # drones 2, 4 lag behind
-    out = rp.symmetry(w, np.gradient(w, axis=0))
-    assert out["symmetry_error"] > 0.05 and not out["symmetric_rotating"]
-
 
 def test_summary_statistics_and_targets() -> None:
     rows = [{"n_agents": 8, "method": "tsympocnet", "cost": c, "cost_true": c * 1.02,
@@ -66,3 +35,15 @@ def test_flags_are_validated() -> None:
         rp.parse_args(["--parts", "maze"])
     with pytest.raises(SystemExit):
         rp.parse_args(["--scale", "0"])
+
+
+def test_rows_merge_by_seed_and_commands_accumulate(tmp_path) -> None:
+    out = str(tmp_path / "r.json")
+    rows = [{"seed": s, "cost": 1.0, "command": "a"} for s in (0, 1, 2)]
+    rp.merge_results(out, {"four_agents": {"runs": rows}, "room_swap": {"kept": 1}}, "four", rows)
+    merged = rp.merge_rows(out, "four_agents", [{"seed": 1, "cost": 2.0, "command": "b"}], "seed")
+    assert [(m["seed"], m["cost"]) for m in merged] == [(0, 1.0), (1, 2.0), (2, 1.0)]
+    rp.merge_results(out, {"four_agents": {"runs": merged}}, "four", merged)
+    with open(out, encoding="utf-8") as f:
+        saved = json.load(f)
+    assert saved["room_swap"] == {"kept": 1} and saved["commands"]["four"]["command"] == "a ; b"

@@ -15,7 +15,7 @@ from planners.baselines.collocation.constraints import _casadi
 from planners.baselines.collocation.transcription import _Transcription
 from planners.baselines.collocation.warm_start import (
     _adapt_warm_start,
-    _resample,
+    _held_control_states,
     grid_path_guess,
     roundabout_guess,
     slots_guess,
@@ -89,7 +89,7 @@ def _initial_guess(scenario: Scenario, config: CollocationConfig) -> Collocation
         return guess
     if config.guess == "auto":
         times = np.linspace(0.0, scenario.horizon, config.n_output)
-        pos = _resample(scenario, guess.states, guess.controls, times, 1)[:, : m * d]
+        pos = _held_control_states(scenario, guess.states, guess.controls, times, 1)[:, : m * d]
         g = scenario.geometry()
         clear = np.asarray(jax.vmap(lambda w: obstacle_clearances(w, g, scenario.radius))(
             jnp.asarray(pos.reshape(len(times), m, d))))
@@ -111,7 +111,7 @@ def _make_plan(scenario: Scenario, config: CollocationConfig, tr: _Transcription
                X: np.ndarray, U: np.ndarray, lam: np.ndarray | None, times: np.ndarray) -> Plan:
     m, d, N, n = scenario.n_agents, scenario.dim, config.n_intervals, scenario.state_dim
     K = len(times)
-    states = _resample(scenario, X, U, times, config.rk4_substeps)
+    states = _held_control_states(scenario, X, U, times, config.rk4_substeps)
     pos = states[:, : m * d].reshape(K, m, d)
     vel = states[:, m * d:].reshape(K, m, d)
     k = np.clip(np.floor(times / tr.dt + 1e-9).astype(int), 0, N - 1)

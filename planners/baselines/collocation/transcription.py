@@ -19,7 +19,7 @@ from planners.baselines.collocation.constraints import (
     pair_constraint,
     wall_clearances_ca,
 )
-from planners.baselines.collocation.warm_start import _grid_clearances, _resample
+from planners.baselines.collocation.warm_start import _grid_clearances, _held_control_states
 from tsymp_env.scenario import Scenario
 
 
@@ -159,7 +159,7 @@ class _Transcription:
         """Adds constraints for near pairs/walls on the grid `times` and, with `between`, at
         the fraction of every remaining overlap. Returns (number added, positions (K, M, d))."""
         s, N, dt = self.scenario, self.N, self.dt
-        states = _resample(s, X, U, times, self.config.rk4_substeps)
+        states = _held_control_states(s, X, U, times, self.config.rk4_substeps)
         pos = states[:, : self.md].reshape(len(times), s.n_agents, s.dim)
         pairs, obst, walls = (np.asarray(a) for a in _grid_clearances(
             jnp.asarray(pos), s.geometry(), jnp.asarray(self.radius)))

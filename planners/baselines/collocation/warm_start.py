@@ -10,8 +10,16 @@ import numpy as np
 
 from planners.baselines.collocation.config import CollocationWarmStart
 from planners.baselines.collocation.constraints import _rk4
+from planners.guesses.grid import (
+    grid_edges,
+    grid_points,
+    nearest_free,
+    polyline_at,
+    shortest_grid_paths,
+)
 from planners.guesses.paths import bump_paths, roundabout_paths
 from planners.guesses.slots import slot_offsets
+from planners.guesses.timing import rest_to_rest
 from planners.plan import Plan
 from tsymp_env.geometry import (
     obstacle_clearances,
@@ -76,12 +84,10 @@ def _static_clearance(scenario: Scenario, points: np.ndarray, radius: float) -> 
 def grid_path_guess(scenario: Scenario, n_intervals: int, seed: int = 0,
                     cells: int | None = None) -> CollocationWarmStart:
     """A guess through cluttered space: per drone the shortest 8- (26-) connected path on a
-    grid of free cells (Dijkstra; edge lengths randomised by `seed` > 0 to pick other
-    corridors), shortcut where the straight segment stays free, flown along its arc length
-    with the rest-to-rest profile 3 tau^2 - 2 tau^3. Pairs are ignored (added lazily)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
+    grid of free cells (:mod:`planners.guesses.grid`'s router; edge lengths randomised by
+    `seed` > 0 to pick other corridors), shortcut where the straight segment stays free,
+    flown along its arc length with the rest-to-rest profile 3 tau^2 - 2 tau^3
+    (:func:`planners.guesses.polyline_at`). Pairs are ignored (added lazily)."""
     d, N, T = scenario.dim, n_intervals, scenario.horizon
     cells = cells or (90 if d == 2 else 28)
     ends = np.concatenate([scenario.starts, scenario.goals])
@@ -91,58 +97,29 @@ def grid_path_guess(scenario: Scenario, n_intervals: int, seed: int = 0,
         g = scenario.geometry()
         corners = np.concatenate([ends, g.box_lows, g.box_highs, g.circle_centers])
         lo, hi = corners.min(0) - 1.0, corners.max(0) + 1.0
-    axes = [np.linspace(lo[a], hi[a], cells) for a in range(d)]
     spacing = float(max((hi - lo) / (cells - 1)))
-    shape = (cells,) * d
-    pts = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, d)
+    pts = grid_points([np.linspace(lo[a], hi[a], cells) for a in range(d)])
     radius = scenario.radius
     free = _static_clearance(scenario, pts, radius) > 0.5 * spacing
-    index = np.arange(pts.shape[0]).reshape(shape)
-    rows, cols, lens = [], [], []
-    for off in np.ndindex(*(3,) * d):
-        off = np.array(off) - 1
-        if not off.any():
-            continue
-        src = index[tuple(slice(max(0, -o), cells - max(0, o)) for o in off)].ravel()
-        dst = index[tuple(slice(max(0, o), cells - max(0, -o)) for o in off)].ravel()
-        ok = free[src] & free[dst]
-        rows.append(src[ok]), cols.append(dst[ok])
-        lens.append(np.full(ok.sum(), spacing * np.linalg.norm(off)))
-    weight = np.concatenate(lens)
+    rows, cols, weight = grid_edges((cells,) * d, free, spacing)
     if seed:
         weight = weight * np.random.default_rng(seed).uniform(1.0, 3.0, weight.shape)
-    graph = coo_matrix((weight, (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(len(pts),) * 2).tocsr()
-    free_idx = np.flatnonzero(free)
-
-    def nearest(p: np.ndarray) -> int:
-        return int(free_idx[np.argmin(np.sum((pts[free_idx] - p) ** 2, axis=1))])
-
-    starts = [nearest(p) for p in scenario.starts]
-    _, pred = dijkstra(graph, indices=starts, return_predecessors=True)
+    starts = [nearest_free(pts, free, p)[0] for p in scenario.starts]
+    goals = [nearest_free(pts, free, p)[0] for p in scenario.goals]
+    paths = shortest_grid_paths(len(pts), (rows, cols, weight), starts, goals)
     tau = np.linspace(0.0, 1.0, N + 1)
-    s_of_t = 3 * tau**2 - 2 * tau**3
+    s_of_t, _ = rest_to_rest(tau)
     w = np.empty((N + 1, scenario.n_agents, d))
-    for i in range(scenario.n_agents):
-        node, path = nearest(scenario.goals[i]), []
-        while node >= 0:
-            path.append(pts[node])
-            node = pred[i, node]
-        if len(path) == 1 and starts[i] != nearest(scenario.goals[i]):
+    for i, path in enumerate(paths):
+        if path is None:
             raise ValueError(f"no free path on the grid for drone {i} of {scenario.name!r}; "
                              f"try another `guess` or finer `cells`")
-        poly = np.array([scenario.starts[i], *path[::-1], scenario.goals[i]])
+        poly = np.array([scenario.starts[i], *pts[path], scenario.goals[i]])
         poly = _shortcut(scenario, poly, radius, spacing)
-        seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-        arc = np.concatenate([[0.0], np.cumsum(seg)])
-        target = s_of_t * arc[-1]
-        w[:, i] = np.stack([np.interp(target, arc, poly[:, a]) for a in range(d)], axis=1)
+        w[:, i] = polyline_at(poly, s_of_t)[0]
     v = np.gradient(w, tau * T, axis=0)
     v[[0, -1]] = scenario.start_velocities, scenario.goal_velocities
-    x = np.concatenate([w.reshape(N + 1, -1), v.reshape(N + 1, -1)], axis=1)
-    vel = x[:, x.shape[1] // 2:]
-    u = np.diff(vel, axis=0) / (T / N) + scenario.drag * vel[:-1] * np.abs(vel[:-1])
-    return CollocationWarmStart(times=tau * T, states=x, controls=u)
+    return _paths_warm_start(scenario, tau, w, v)
 
 
 def _shortcut(scenario: Scenario, poly: np.ndarray, radius: float, spacing: float
@@ -202,7 +179,7 @@ def _grid_clearances(positions: jax.Array, geometry: Any,
     return pairs, obst, walls
 
 
-def _resample(scenario: Scenario, X: np.ndarray, U: np.ndarray, times: np.ndarray,
+def _held_control_states(scenario: Scenario, X: np.ndarray, U: np.ndarray, times: np.ndarray,
               substeps: int) -> np.ndarray:
     """States at `times` by RK4 from the interval's node under its held control, (K, n)."""
     N = U.shape[0]

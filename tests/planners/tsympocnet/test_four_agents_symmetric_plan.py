@@ -16,6 +16,7 @@ from scripts import load_script
 
 from planners.guesses.paths import roundabout_paths
 from planners.tsympocnet.presets import default_preset, preset
+from planners.validation.symmetry import quarter_turn_symmetry, rotated_eps_scales
 from tsymp_env.builtins import make_scenario
 
 # The overrides of the measured rows (docs/reproduction.md).
@@ -33,7 +34,7 @@ def test_preset_is_the_measured_benchmark_config() -> None:
     assert default_preset("four_agents") == "fast-four_agents"
     # Every stage's l lies below the cut-off, so a plan whose pairs keep 0.1 apart
     # separates into four single-drone problems at the same eps.
-    assert list(rp.rotated_eps_scales(preset("fast-four_agents"))) == [1.0]
+    assert list(rotated_eps_scales(preset("fast-four_agents"))) == [1.0]
 
 
 def _guess(amplitude: float) -> tuple[np.ndarray, np.ndarray]:
@@ -45,13 +46,13 @@ def _guess(amplitude: float) -> tuple[np.ndarray, np.ndarray]:
 
 def test_roundabout_guess_is_symmetric_rotating_and_the_straight_lines_are_not() -> None:
     w, v = _guess(0.25)
-    got = rp.symmetry(w, v)
-    assert got["symmetric_rotating"] and got["symmetry_error"] < 1e-12
+    got = quarter_turn_symmetry(w, v)
+    assert got.symmetric_rotating and got.symmetry_error < 1e-12
     # The straight lines are quarter-turn symmetric too, but pass through the centre
     # (no turning sense): the criterion does not count them.
     w0, v0 = _guess(0.0)
-    straight = rp.symmetry(w0, v0)
-    assert straight["symmetry_error"] < 1e-12 and not straight["same_turning_sense"]
+    straight = quarter_turn_symmetry(w0, v0)
+    assert straight.symmetry_error < 1e-12 and not straight.same_turning_sense
 
 
 @pytest.mark.usefixtures("jax_compile_cache")
@@ -60,8 +61,8 @@ def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
 
     config = preset("fast-four_agents").replace(adam_steps=150, lbfgs_steps=0)
     plan = plan_scenario(make_scenario("four_agents"), config=config, seed=3).plan
-    got = rp.symmetry(plan.positions, plan.velocities)
-    assert got["symmetric_rotating"], got
+    got = quarter_turn_symmetry(plan.positions, plan.velocities)
+    assert got.symmetric_rotating, got
     metrics = plan.meta.metrics
     assert metrics["min_pair_clearance"] > 0.1  # the pairs stay beyond the cut-off
     assert metrics["min_obstacle_clearance"] > -1e-3

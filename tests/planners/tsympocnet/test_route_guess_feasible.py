@@ -105,7 +105,7 @@ def test_route_states_rest_to_rest_along_the_route():
 
 def test_grid_routes_errors():
     three_d = ControlProblem.from_scenario(make_scenario("swarm3d"))
-    with pytest.raises(ValueError, match="needs a 2-D problem with a room"):
+    with pytest.raises(ValueError, match="needs a problem with a room"):
         grid_routes(three_d)
     maze = ControlProblem.from_scenario(make_scenario("maze"))
     with pytest.raises(ValueError, match="`cell` must be > 0"):

@@ -15,6 +15,7 @@ import pytest
 from scripts import load_script
 
 from planners.validation.rotated import quarter_turn_of, single_agent_scenario
+from planners.validation.symmetry import rotated_eps_scales
 from tsymp_env.builtins import make_scenario
 
 
@@ -81,8 +82,8 @@ def test_benchmark_four_config_overrides_and_eps_rule() -> None:
     assert cfg.replace(penalty="max").to_dict() == base.to_dict()  # nothing else changed
     assert cfg.warmup and cfg.adam_steps == base.adam_steps
     assert all(l < cfg.penalty_cutoff for _, l in cfg.schedule())
-    assert list(rp.rotated_eps_scales(cfg)) == [1.0]  # eps, not eps/4, under "sum"
-    assert list(rp.rotated_eps_scales(base)) == [1.0, 0.25]
+    assert list(rotated_eps_scales(cfg)) == [1.0]  # eps, not eps/4, under "sum"
+    assert list(rotated_eps_scales(base)) == [1.0, 0.25]
     assert rp.commands_key("four", args) == "four_agents_sum"
     plain = rp.parse_args(["--parts", "four"])
     assert plain.four_key == "four_agents" and rp.commands_key("four", plain) == "four"
@@ -112,17 +113,6 @@ def test_benchmark_rejects_unknown_or_invalid_overrides() -> None:
                           '{"penalty": "sum", "penalty_cutoff": 0.0005}', "--four-key", "k"])
     with pytest.raises(ValueError, match="penalty_cutoff"):  # not above every stage's l
         rp.four_config(args)
-
-
-def test_min_pair_constraint_of_a_plan() -> None:
-    from planners.guesses.closed_form import cubic_plan
-
-    rp = _benchmark()
-    plan = cubic_plan(make_scenario("four_agents"), 11)
-    w = plan.positions
-    i, j = np.triu_indices(4, 1)
-    want = np.min(np.linalg.norm(w[:, i] - w[:, j], axis=-1)) - 2 * (0.05 + plan.margin)
-    assert rp.min_pair_constraint(plan) == pytest.approx(want)
 
 
 def test_four_part_with_overrides_writes_its_own_key(monkeypatch: pytest.MonkeyPatch,

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from scripts import load_script
 
 from planners.guesses.closed_form import cubic_plan
 from planners.plan import Plan
@@ -133,35 +132,6 @@ def test_bad_arguments_are_rejected() -> None:
     no_eps = cubic_plan(free_corners(), 51)
     with pytest.raises(ValueError, match="`eps` was not given"):
         validate_by_rotation(no_eps)
-
-
-def _benchmark():
-    return load_script("benchmarks/reproduce_paper.py")
-
-
-def test_benchmark_warmup_symmetry_and_row_merge(tmp_path) -> None:
-    rp = _benchmark()
-    r = quarter_turn(-1)
-    v0 = np.array([0.06, -0.14])
-    sym = np.stack([np.linalg.matrix_power(r, i) @ v0 for i in range(4)])
-    plan = cubic_plan(make_scenario("four_agents"), 11)
-    plan = plan._replace(meta=plan.meta.replace(warmup_velocities=[sym.ravel().tolist()] * 2))
-    assert rp.warmup_symmetry(plan) < 1e-12
-    bent = sym.copy()
-    bent[2] *= -1
-    plan = plan._replace(meta=plan.meta.replace(warmup_velocities=[bent.ravel().tolist()] * 2))
-    assert rp.warmup_symmetry(plan) > 0.1
-    assert rp.warmup_symmetry(plan._replace(meta=plan.meta.replace(warmup_velocities=None))) is None
-    out = str(tmp_path / "r.json")
-    rows = [{"seed": s, "cost": 1.0, "command": "a"} for s in (0, 1, 2)]
-    rp.merge_results(out, {"four_agents": {"runs": rows}, "room_swap": {"kept": 1}}, "four", rows)
-    merged = rp.merge_rows(out, "four_agents", [{"seed": 1, "cost": 2.0, "command": "b"}], "seed")
-    assert [(m["seed"], m["cost"]) for m in merged] == [(0, 1.0), (1, 2.0), (2, 1.0)]
-    rp.merge_results(out, {"four_agents": {"runs": merged}}, "four", merged)
-    import json
-    with open(out, encoding="utf-8") as f:
-        saved = json.load(f)
-    assert saved["room_swap"] == {"kept": 1} and saved["commands"]["four"]["command"] == "a ; b"
 
 
 @pytest.mark.parametrize("share, matches", [(0.25, True), (1.0, False)])
