@@ -6,7 +6,7 @@ Runs exactly the trainer's warm-up phase (:func:`planners.tsympocnet.trainer.tra
 first-order problem w' = u of ``four_agents``, and reports per seed:
 
 - ``symmetry_error``, ``symmetric_rotating``: the benchmark's quarter-turn criterion
-  (``reproduce_paper.symmetry``) on the first-order trajectory;
+  (:func:`planners.validation.symmetry.quarter_turn_symmetry`) on the first-order trajectory;
 - ``velocity_symmetry_error``: max_i |u_{i+1}(0) - R u_i(0)|, the symmetry of the
   boundary velocities the warm-up hands to the Newtonian problem (the benchmark's
   ``warmup_velocity_symmetry_error`` also includes t = T);
@@ -38,7 +38,7 @@ from planners.tsympocnet.trainer import Trainer, warmup_problem
 from tsymp_env.builtins import make_scenario
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from reproduce_paper import symmetry, velocity_symmetry_error  # noqa: E402
+from planners.validation.symmetry import quarter_turn_symmetry, velocity_symmetry_error  # noqa: E402
 
 
 def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
@@ -67,7 +67,7 @@ def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
     x, p, _, _ = tr.model.trajectory(params, data.latent, t)
     w, u = np.asarray(x, np.float64).reshape(-1, 4, 2), np.asarray(p, np.float64).reshape(-1, 4, 2)
     u0 = u[0]
-    return {"seed": seed, **symmetry(w, u),
+    return {"seed": seed, **quarter_turn_symmetry(w, u)._asdict(),
             "velocity_symmetry_error": velocity_symmetry_error(u0),
             "cost": float(np.trapezoid(0.5 * np.sum(u**2, axis=(1, 2)), np.asarray(t))),
             "u0": u0.tolist(), "runtime_s": time.perf_counter() - start}
