@@ -202,6 +202,16 @@ class TSympOCNetPlanner:
         """The explicit hyper-parameters, or None for the preset or scenario default."""
         return self.options.config
 
+    @property
+    def seed(self) -> int:
+        """The PRNG seed of every plan."""
+        return self.options.seed
+
+    @property
+    def margin(self) -> float:
+        """The safety margin added to the drones' radius."""
+        return self.options.margin
+
     def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:
         """Plans `scenario`, optionally from the parameters of an earlier plan.
 

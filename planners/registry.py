@@ -150,28 +150,35 @@ class PlannerSpec:
 
     Args:
         summary: One line for ``--help`` and the docs.
+        label: The method's name in tables ("TSympOCNet").
         options: Returns the frozen options type (imported on first use).
         build: Makes the planner from a validated options object.
         model: The network model of :func:`planners.pipeline.plan_scenario`, for the
             methods it trains (None for the others).
         extra: The optional dependency group the method needs, if any.
+        replayable: Whether its plans fly open loop: their controls re-integrate to their
+            positions (the PINN's need not, see ``kinematic_error``, so comparisons only
+            track them).
     """
 
     summary: str
+    label: str
     options: Callable[[], type]
     build: Callable[[Any], Planner]
     model: Any = None
     extra: str | None = None
+    replayable: bool = True
 
 
 PLANNERS: dict[str, PlannerSpec] = {
     "tsympocnet": PlannerSpec(summary="TSympOCNet (symplectic network + latent LQR)",
+                              label="TSympOCNet",
                               options=_network_options, build=_network_planner("tsympocnet"),
                               model=tsympocnet_model),
-    "pinn": PlannerSpec(summary="the PINN baseline (same training, plain MLP)",
+    "pinn": PlannerSpec(summary="the PINN baseline (same training, plain MLP)", label="PINN",
                         options=_network_options, build=_network_planner("pinn"),
-                        model=pinn_model),
-    "ipopt": PlannerSpec(summary="direct multiple shooting with CasADi + IPOPT",
+                        model=pinn_model, replayable=False),
+    "ipopt": PlannerSpec(summary="direct multiple shooting with CasADi + IPOPT", label="IPOPT",
                          options=_collocation_options, build=_collocation_planner,
                          extra="ipopt"),
 }

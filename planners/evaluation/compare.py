@@ -30,6 +30,7 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
     from planners.plan import load_plan
     from planners.policies.replay import PlanReplayPolicy
     from planners.policies.tracking import PlanTrackingPolicy
+    from planners.registry import PLANNERS
 
     file = os.path.join(path, "plan.npz") if os.path.isdir(path) else path
     if not os.path.exists(file):
@@ -37,14 +38,15 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
                                 f"directory written by `tsymp plan`")
     plan = load_plan(file)
     planner = plan.meta.planner or "tsympocnet"
-    name = {"tsympocnet": "TSympOCNet", "pinn": "PINN"}.get(planner, planner)
+    spec = PLANNERS.get(planner)
+    name = planner if spec is None else spec.label
     if plan.margin > 0:
         name += f" (margin {1e3 * plan.margin:g} mm)"
     compute = float(plan.meta.metric("runtime_s", float("nan")))
     source = {"plan": os.path.abspath(file), "seed": plan.meta.seed,
               "margin": plan.margin}
-    out = [] if planner == "pinn" else [(f"{name} replay", PlanReplayPolicy(plan), compute,
-                                         source)]
+    out = [] if spec is not None and not spec.replayable else [
+        (f"{name} replay", PlanReplayPolicy(plan), compute, source)]
     return [*out, (f"{name} tracking", PlanTrackingPolicy(plan), compute, source)]
 
 

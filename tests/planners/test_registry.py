@@ -165,3 +165,18 @@ def test_each_kind_of_entry_plans(name):
     assert plan.times[-1] == pytest.approx(scenario.horizon)
     np.testing.assert_allclose(plan.positions[0], scenario.starts, atol=1e-5)
     assert warm is not None
+
+
+@pytest.mark.parametrize("planner, names", [
+    ("tsympocnet", ["TSympOCNet replay", "TSympOCNet tracking"]),
+    ("pinn", ["PINN tracking"]),  # not replayable: its controls need not fly its positions
+    ("ipopt", ["IPOPT replay", "IPOPT tracking"]),
+    ("cubic", ["cubic replay", "cubic tracking"])])  # not registered: its own name
+def test_the_comparison_labels_plans_from_the_registry(tmp_path, planner, names):
+    from planners.evaluation.compare import _plan_policies
+    from planners.guesses.closed_form import cubic_plan
+    from planners.plan import save_plan
+
+    plan = cubic_plan(make_scenario("single_obstacle"), 101)
+    save_plan(plan._replace(meta=plan.meta.replace(planner=planner)), tmp_path / "plan.npz")
+    assert [name for name, *_ in _plan_policies(str(tmp_path))] == names
