@@ -134,12 +134,13 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
 
     1. straight lines blocked by wall segments or boxes: in 2-D with a room the grid-route
        guess ("fast-maze"), else the prioritised slot guess ("fast-swarm3d");
-    2. :data:`LARGE_SWARM` drones or more: the roundabout with the summed penalty
+    2. in 3-D, straight lines blocked by spheres: the slot guess ("fast-swarm3d");
+    3. :data:`LARGE_SWARM` drones or more: the roundabout with the summed penalty
        ("fast-large");
-    3. two or more drones, every straight line through a circle and some pair of lines
+    4. two or more drones, every straight line through a circle and some pair of lines
        colliding (drones swapping round a central obstacle): the roundabout of the
        four-agent crossing ("fast-four_agents");
-    4. otherwise "fast".
+    5. otherwise "fast".
 
     This reproduces the published defaults of every built-in (maze, swarm3d, four_agents,
     room swaps from 64 drones; "fast" for the rest) from their content alone.
@@ -156,9 +157,12 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
         if f.dim == 2 and f.has_room:
             return "fast-maze", f"{what} in a 2-D room: grid routes"
         return "fast-swarm3d", f"{what} ({f.dim}-D{'' if f.has_room else ', no room'}): slots"
+    if f.dim == 3 and f.blocked_by_circles:
+        return "fast-swarm3d", (f"{f.blocked_by_circles} of {f.n_agents} straight lines "
+                                f"blocked by spheres (3-D): slots")
     if f.n_agents >= LARGE_SWARM:
         return "fast-large", f"{f.n_agents} drones (>= {LARGE_SWARM}): roundabout, summed penalty"
-    if f.n_agents >= 2 and f.blocked_by_circles == f.n_agents and f.line_conflicts:
+    if f.n_agents >= 2 and f.blocked_by_circles == f.n_agents and f.line_conflicts:  # 2-D
         return "fast-four_agents", (f"all {f.n_agents} straight lines through a circle and "
                                     f"{f.line_conflicts} colliding pairs: roundabout")
     reason = "no straight line blocked by a wall segment or box"
@@ -284,7 +288,7 @@ def prove_infeasible(scenario: Scenario, *, margin: float = 0.0, max_cells: int 
         scenario: The scenario.
         margin: Safety margin >= 0 added to the drones' radius (as a planner's margin):
             the proof is for the inflated drones.
-        max_cells: Grid size of the flood fill (default 40 000 in 2-D, 64 000 in 3-D).
+        max_cells: Grid size of the flood fill (default 40 000 in 2-D, 125 000 in 3-D).
 
     Raises:
         TypeError: If `scenario` is not a Scenario.
@@ -296,7 +300,7 @@ def prove_infeasible(scenario: Scenario, *, margin: float = 0.0, max_cells: int 
             math.isfinite(margin) and margin >= 0):
         raise ValueError(f"`margin` must be a finite number >= 0, got {margin!r}")
     if max_cells is None:
-        max_cells = 40_000 if scenario.dim == 2 else 64_000
+        max_cells = 40_000 if scenario.dim == 2 else 125_000
     if isinstance(max_cells, bool) or not isinstance(max_cells, int) or max_cells < 64:
         raise ValueError(f"`max_cells` must be an int >= 64, got {max_cells!r}")
     radius = scenario.radius + float(margin)
@@ -313,9 +317,7 @@ def prove_infeasible(scenario: Scenario, *, margin: float = 0.0, max_cells: int 
     for i in cut:
         goal_side = sizes[goals[i]] <= sizes[starts[i]]
         point = scenario.goals[i] if goal_side else scenario.starts[i]
-        with jax.enable_x64(True):
-            h = np.asarray(obstacle_clearances(jnp.asarray(point[None]), scenario.geometry(),
-                                               radius))[0]
+        h = clearances_numpy(point[None], scenario.geometry(), radius)["obstacles"][0]
         index, name = _name(scenario, int(np.argmin(h)))
         which = "goal" if goal_side else "start"
         why = (f"the gaps are narrower than the drone (2 * radius = {2 * radius:.4g}; a point "
