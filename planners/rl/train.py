@@ -36,12 +36,14 @@ import time
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from planners.extras import require_extra
 from planners.rl.curve import plot_training_curve
 from planners.rl.policy import RUN_FORMAT, SB3Policy, load_policy
+from tsymp_env.atomic_io import write_json
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario, save_scenario
 
-__all__ = ["ALGOS", "MODES", "RLConfig", "SB3Policy", "load_policy", "train_rl"]
+__all__ = ["ALGOS", "MODES", "RLConfig", "SB3Policy", "StepProgress", "load_policy", "train_rl"]
 
 ALGOS = ("ppo", "sac")
 MODES = ("shared", "central")
@@ -162,25 +164,52 @@ def _new_model(algo: str, venv: Any, config: RLConfig, seed: int) -> Any:
                policy_kwargs={"net_arch": arch})
 
 
-def _callback(total: int, time_budget_s: float | None, progress: bool) -> Any:
+class StepProgress:
+    """A tqdm bar over a segment's timesteps (an observer: start / on_chunk / close).
+
+    Args:
+        total: The segment's requested timesteps.
+        enabled: Draw the bar (False: a disabled tqdm, no output).
+    """
+
+    def __init__(self, total: int, enabled: bool = True):
+        self.total, self.enabled = total, enabled
+        self.bar: Any = None
+
+    def start(self) -> None:
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.total, unit="step", disable=not self.enabled, smoothing=0.1)
+
+    def on_chunk(self, steps: int) -> None:
+        self.bar.update(steps)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
+def _callback(observers: list[Any], time_budget_s: float | None) -> Any:
+    """The SB3 callback: tells `observers` of every vectorised step; stops on the budget."""
     from stable_baselines3.common.callbacks import BaseCallback
-    from tqdm.auto import tqdm
 
-    class _ProgressAndBudget(BaseCallback):
-        """A tqdm bar over timesteps; stops training once the wall-time budget is spent."""
-
+    class _Observed(BaseCallback):
         def _on_training_start(self) -> None:
             self.start = time.perf_counter()
-            self.bar = tqdm(total=total, unit="step", disable=not progress, smoothing=0.1)
+            for obs in observers:
+                obs.start()
 
         def _on_step(self) -> bool:
-            self.bar.update(self.training_env.num_envs)
+            for obs in observers:
+                obs.on_chunk(self.training_env.num_envs)
             return time_budget_s is None or time.perf_counter() - self.start < time_budget_s
 
         def _on_training_end(self) -> None:
-            self.bar.close()
+            for obs in observers:
+                obs.close()
 
-    return _ProgressAndBudget()
+    return _Observed()
 
 
 def _versions() -> dict[str, str]:
@@ -192,11 +221,107 @@ def _versions() -> dict[str, str]:
             "gymnasium": gymnasium.__version__}
 
 
-def _write_json(path: str, data: dict[str, Any]) -> None:
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=1)
-    os.replace(tmp, path)
+def _check_arguments(algo: str, mode: str, timesteps: int, seed: int,
+                     time_budget_s: float | None) -> None:
+    _check_choice(algo, "algo", ALGOS)
+    _check_choice(mode, "mode", MODES)
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"`timesteps` must be an int >= 1, got {timesteps!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
+    if time_budget_s is not None and not time_budget_s > 0:
+        raise ValueError(f"`time_budget_s` must be None or > 0, got {time_budget_s!r}")
+
+
+def _resumed_run(out: str, scenario: Scenario, algo: str,
+                 mode: str) -> tuple[dict[str, Any], RLConfig, int]:
+    """The record of the run in `out`, its config and the next segment's seed."""
+    run_path = os.path.join(out, "run.json")
+    if not os.path.exists(run_path):
+        raise FileNotFoundError(f"--resume: no run.json in {out!r}; train without --resume "
+                                f"first")
+    with open(run_path, encoding="utf-8") as f:
+        run = json.load(f)
+    for key, value in (("algo", algo), ("mode", mode)):
+        if run[key] != value:
+            raise ValueError(f"--resume: the run in {out!r} has {key} {run[key]!r}, got "
+                             f"{value!r}")
+    if Scenario.from_dict(run["scenario"]).to_dict() != scenario.to_dict():
+        raise ValueError(f"--resume: the run in {out!r} was trained on scenario "
+                         f"{run['scenario']['name']!r}, got {scenario.name!r}")
+    cfg = RLConfig(**{**run["config"], "net_arch": tuple(run["config"]["net_arch"])})
+    return run, cfg, run["seed"] + len(run["segments"])
+
+
+def _new_run(scenario: Scenario, algo: str, mode: str, seed: int,
+             cfg: RLConfig) -> dict[str, Any]:
+    """The record of a new run (no segment yet)."""
+    return {"format": RUN_FORMAT, "schema_version": 1, "scenario": scenario.to_dict(),
+            "algo": algo, "mode": mode, "seed": seed, "config": asdict(cfg),
+            "env_kwargs": cfg.env_kwargs(scenario), "segments": [],
+            "total_timesteps": 0, "training_seconds": 0.0, "versions": _versions()}
+
+
+def _monitored_env(scenario: Scenario, algo: str, mode: str, cfg: RLConfig, out: str,
+                   resume: bool) -> Any:
+    """The training environment: VecMonitor writing ``monitor.csv``, then VecNormalize."""
+    from stable_baselines3.common.monitor import ResultsWriter
+    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+
+    venv = VecMonitor(_make_vec_env(scenario, algo, mode, cfg))
+    venv.results_writer = ResultsWriter(os.path.join(out, "monitor.csv"),
+                                        header={"scenario": scenario.name, "algo": algo,
+                                                "mode": mode},
+                                        extra_keys=("final_goal_distance", "collision_steps"),
+                                        override_existing=not resume)
+    venv.info_keywords = ("final_goal_distance", "collision_steps")
+    if resume and cfg.normalize:
+        venv = VecNormalize.load(os.path.join(out, "vecnormalize.pkl"), venv)
+        venv.training = True
+    elif cfg.normalize:
+        venv = VecNormalize(venv, gamma=cfg.gamma)
+    return venv
+
+
+def _model(algo: str, venv: Any, cfg: RLConfig, seed: int, out: str, resume: bool) -> Any:
+    """The run's saved model on `venv` (reseeded) on resume, else a new one."""
+    from stable_baselines3 import PPO, SAC
+
+    if not resume:
+        return _new_model(algo, venv, cfg, seed)
+    model = (PPO if algo == "ppo" else SAC).load(os.path.join(out, "model.zip"), env=venv,
+                                                 device="cpu")
+    model.set_random_seed(seed)
+    return model
+
+
+def _learn(model: Any, timesteps: int, callback: Any, resume: bool,
+           torch_threads: int | None) -> float:
+    """Runs ``model.learn`` with `torch_threads` intra-op threads; returns its wall time."""
+    import torch
+
+    threads = torch.get_num_threads()
+    if torch_threads is not None:
+        torch.set_num_threads(torch_threads)
+    start = time.perf_counter()
+    try:
+        model.learn(timesteps, callback=callback, reset_num_timesteps=not resume)
+    finally:
+        torch.set_num_threads(threads)
+    return time.perf_counter() - start
+
+
+def _save_segment(model: Any, venv: Any, cfg: RLConfig, out: str, run: dict[str, Any],
+                  segment: dict[str, Any]) -> None:
+    """Saves the model and statistics and appends `segment` to ``run.json``."""
+    model.save(os.path.join(out, "model.zip"))
+    if cfg.normalize:
+        venv.save(os.path.join(out, "vecnormalize.pkl"))
+    venv.close()
+    run["segments"].append(segment)
+    run["total_timesteps"] = int(model.num_timesteps)
+    run["training_seconds"] = float(sum(s["seconds"] for s in run["segments"]))
+    write_json(os.path.join(out, "run.json"), run, indent=1)
 
 
 def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 300_000,
@@ -205,6 +330,10 @@ def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 30
              time_budget_s: float | None = None, progress: bool = True,
              torch_threads: int | None = 1) -> dict[str, Any]:
     """Trains PPO or SAC on `scenario` and writes the run directory (see the module).
+
+    One call is one training segment: open (or resume) the run, build the monitored
+    environment and the model, learn with the observers (a progress bar) and the
+    time budget, save the segment, draw the curve.
 
     Args:
         scenario: A Scenario, a built-in name or a scenario JSON path.
@@ -222,8 +351,8 @@ def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 30
         progress: Show a progress bar.
         torch_threads: Torch intra-op threads while training (restored afterwards); one
             thread is several times faster for these small networks on a loaded machine
-            (SAC on single_obstacle, this 2-core machine under load: 17 steps per second
-            with torch's default threads, 69 with one). None: leave as is.
+            (SAC on single_obstacle, 2 cores under load: 17 steps per second with
+            torch's default threads, 69 with one). None: leave as is.
 
     Returns:
         The contents of ``run.json``.
@@ -233,88 +362,29 @@ def train_rl(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int = 30
             not match the run in `out_dir`.
         FileNotFoundError: On resume without a run in `out_dir`.
     """
-    from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.monitor import ResultsWriter
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    _check_choice(algo, "algo", ALGOS)
-    _check_choice(mode, "mode", MODES)
-    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"`timesteps` must be an int >= 1, got {timesteps!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
-    if time_budget_s is not None and not time_budget_s > 0:
-        raise ValueError(f"`time_budget_s` must be None or > 0, got {time_budget_s!r}")
+    # Checked before training: the curve (matplotlib) is drawn only once training ends.
+    require_extra("rl", "stable_baselines3", "torch", feature="train_rl")
+    require_extra("render", "matplotlib", feature="train_rl's training curve")
+    _check_arguments(algo, mode, timesteps, seed, time_budget_s)
     if not isinstance(scenario, Scenario):
         scenario = make_scenario(scenario)
     out = os.fspath(out_dir)
-    run_path = os.path.join(out, "run.json")
     if resume:
-        if not os.path.exists(run_path):
-            raise FileNotFoundError(f"--resume: no run.json in {out!r}; train without --resume "
-                                    f"first")
-        with open(run_path, encoding="utf-8") as f:
-            run = json.load(f)
-        for key, value in (("algo", algo), ("mode", mode)):
-            if run[key] != value:
-                raise ValueError(f"--resume: the run in {out!r} has {key} {run[key]!r}, got "
-                                 f"{value!r}")
-        if Scenario.from_dict(run["scenario"]).to_dict() != scenario.to_dict():
-            raise ValueError(f"--resume: the run in {out!r} was trained on scenario "
-                             f"{run['scenario']['name']!r}, got {scenario.name!r}")
-        cfg = RLConfig(**{**run["config"], "net_arch": tuple(run["config"]["net_arch"])})
-        seed = run["seed"] + len(run["segments"])
+        run, cfg, seed = _resumed_run(out, scenario, algo, mode)
     else:
         cfg = config or RLConfig()
-        run = {"format": RUN_FORMAT, "schema_version": 1, "scenario": scenario.to_dict(),
-               "algo": algo, "mode": mode, "seed": seed, "config": asdict(cfg),
-               "env_kwargs": cfg.env_kwargs(scenario), "segments": [],
-               "total_timesteps": 0, "training_seconds": 0.0, "versions": _versions()}
+        run = _new_run(scenario, algo, mode, seed, cfg)
     os.makedirs(out, exist_ok=True)
     save_scenario(scenario, os.path.join(out, "scenario.json"))
-    venv = VecMonitor(_make_vec_env(scenario, algo, mode, cfg))
-    monitor = os.path.join(out, "monitor.csv")
-    venv.results_writer = ResultsWriter(monitor, header={"scenario": scenario.name, "algo": algo,
-                                                         "mode": mode},
-                                        extra_keys=("final_goal_distance", "collision_steps"),
-                                        override_existing=not resume)
-    venv.info_keywords = ("final_goal_distance", "collision_steps")
-    norm_path = os.path.join(out, "vecnormalize.pkl")
-    if resume and cfg.normalize:
-        venv = VecNormalize.load(norm_path, venv)
-        venv.training = True
-    elif cfg.normalize:
-        venv = VecNormalize(venv, gamma=cfg.gamma)
-    if resume:
-        model = (PPO if algo == "ppo" else SAC).load(os.path.join(out, "model.zip"), env=venv,
-                                                     device="cpu")
-        model.set_random_seed(seed)
-    else:
-        model = _new_model(algo, venv, cfg, seed)
-    import torch
-
-    threads = torch.get_num_threads()
-    if torch_threads is not None:
-        torch.set_num_threads(torch_threads)
+    venv = _monitored_env(scenario, algo, mode, cfg, out, resume)
+    model = _model(algo, venv, cfg, seed, out, resume)
     before = model.num_timesteps
-    start = time.perf_counter()
-    try:
-        model.learn(timesteps, callback=_callback(timesteps, time_budget_s, progress),
-                    reset_num_timesteps=not resume)
-    finally:
-        torch.set_num_threads(threads)
-    seconds = time.perf_counter() - start
-    model.save(os.path.join(out, "model.zip"))
-    if cfg.normalize:
-        venv.save(norm_path)
-    venv.close()
-    run["segments"].append({"seed": seed, "timesteps": int(model.num_timesteps - before),
-                            "torch_threads": torch_threads,
-                            "requested_timesteps": timesteps, "seconds": seconds,
-                            "time_budget_s": time_budget_s, "resumed": bool(resume)})
-    run["total_timesteps"] = int(model.num_timesteps)
-    run["training_seconds"] = float(sum(s["seconds"] for s in run["segments"]))
-    _write_json(run_path, run)
-    plot_training_curve(monitor, os.path.join(out, "training_curve.png"),
+    seconds = _learn(model, timesteps, _callback([StepProgress(timesteps, progress)],
+                                                 time_budget_s), resume, torch_threads)
+    _save_segment(model, venv, cfg, out, run, {
+        "seed": seed, "timesteps": int(model.num_timesteps - before),
+        "torch_threads": torch_threads, "requested_timesteps": timesteps, "seconds": seconds,
+        "time_budget_s": time_budget_s, "resumed": bool(resume)})
+    plot_training_curve(os.path.join(out, "monitor.csv"), os.path.join(out, "training_curve.png"),
                         title=f"{algo.upper()} ({mode}) on {scenario.name}")
     return run

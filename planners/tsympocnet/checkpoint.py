@@ -7,8 +7,8 @@ step, PRNG key, best-loss parameters, ...) as ``leaf_00000``, ``leaf_00001``, ..
 anything else the trainer records. The tree *structure* is not stored: the loader
 gets a template state (built from the same config) and checks that every leaf's
 shape and dtype match, so a checkpoint of another config or scenario is rejected
-with a message instead of being misread. Files are written atomically (temporary
-file, then ``os.replace``), so an interrupted save never leaves a broken file.
+with a message instead of being misread. Files are written atomically
+(:func:`tsymp_env.atomic_io.write_npz`), so an interrupted save never leaves a broken file.
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ from typing import Any
 
 import jax
 import numpy as np
+
+from tsymp_env.atomic_io import write_npz
 
 __all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "load_checkpoint", "save_checkpoint"]
 
@@ -40,9 +42,7 @@ def save_checkpoint(path: str | os.PathLike[str], state: Any, meta: dict[str, An
             "n_leaves": len(leaves), **meta}
     arrays = {f"leaf_{i:05d}": leaf for i, leaf in enumerate(leaves)}
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, allow_pickle=False, meta=np.array(json.dumps(full)), **arrays)
-    os.replace(tmp, path)
+    write_npz(path, meta=np.array(json.dumps(full)), **arrays)
 
 
 def read_checkpoint_meta(path: str | os.PathLike[str]) -> dict[str, Any]:
