@@ -37,6 +37,7 @@ from planners.policies.replanning import ReplanningPolicy
 from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
 from planners.registry import make_planner
+from tsymp_env.atomic_io import write_json
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -188,10 +189,7 @@ def main(argv: list[str] | None = None) -> int:
     for name in args.scenarios:
         results["scenarios"][name]["settings"] = vars(args)
     os.makedirs(os.path.dirname(os.path.abspath(args.results)), exist_ok=True)
-    tmp = args.results + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(results, f, indent=1, default=float)
-    os.replace(tmp, args.results)
+    write_json(args.results, results, default=float)
     print(f"wrote {args.results}")
     return 0
 

@@ -42,6 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from tsymp_env.checks import check_choice, check_float
 from tsymp_env.geometry import Geometry, obstacle_clearances, pair_clearances, wall_clearances
 from tsymp_env.scenario import Scenario
 
@@ -119,11 +120,8 @@ class ControlProblem:
     cutoff: float = 0.1
 
     def __post_init__(self) -> None:
-        if self.penalty_kind not in PENALTIES:
-            raise ValueError(f"`penalty_kind` must be one of {list(PENALTIES)}, "
-                             f"got {self.penalty_kind!r}")
-        if not (isinstance(self.cutoff, (int, float)) and 0 < self.cutoff < float("inf")):
-            raise ValueError(f"`cutoff` must be a finite number > 0, got {self.cutoff!r}")
+        check_choice("penalty_kind", self.penalty_kind, PENALTIES)
+        check_float("cutoff", self.cutoff, minimum=0, exclusive=True)
         n = self.state_dim
         for key in ("x0", "xT"):
             value = np.asarray(getattr(self, key), dtype=np.float64)

@@ -10,6 +10,8 @@ from planners.plan import Plan
 from planners.policies.lqr import tracking_gains
 from planners.policies.observation import env_spec, state_from_observation
 from planners.policies.reference import PlanReference, check_plan_matches, resample_plan
+from tsymp_env.checks import check_float, check_int
+from tsymp_env.options import DEFAULT_STEPS_PER_HORIZON
 from tsymp_env.scenario import Scenario
 
 __all__ = ["Planner", "make_tracker"]
@@ -57,13 +59,11 @@ class _PolicyBase:
             dt, n_substeps, self.n_steps = spec.dt, spec.n_substeps, spec.n_steps
         else:
             self.scenario = scenario
-            dt = scenario.horizon / 200 if dt is None else float(dt)
-            if not (dt > 0 and np.isfinite(dt)):
-                raise ValueError(f"`dt` must be a finite number > 0, got {dt!r}")
+            dt = (scenario.horizon / DEFAULT_STEPS_PER_HORIZON if dt is None
+                  else check_float("dt", dt, minimum=0, exclusive=True))
             self.n_steps = int(round(scenario.horizon / dt))
-        if not (isinstance(n_substeps, int | np.integer) and n_substeps >= 1):
-            raise ValueError(f"`n_substeps` must be an int >= 1, got {n_substeps!r}")
-        self.dt, self.n_substeps = float(dt), int(n_substeps)
+        self.dt = float(dt)
+        self.n_substeps = check_int("n_substeps", n_substeps, minimum=1)
         self.agents = [f"drone_{i}" for i in range(self.scenario.n_agents)]
 
     def bind(self, env: Any) -> _PolicyBase:

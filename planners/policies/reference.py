@@ -35,6 +35,7 @@ import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
 from planners.plan import Plan
+from tsymp_env.checks import check_choice, check_float, check_int
 from tsymp_env.scenario import Scenario
 
 __all__ = ["SAMPLINGS", "PlanReference", "check_plan_matches", "resample_plan"]
@@ -96,12 +97,9 @@ def resample_plan(plan: Plan, dt: float, n_steps: int, *, t0: float = 0.0,
         ValueError: On an unknown `sampling`, a non-positive `dt`, or a grid that
             leaves the plan's time span.
     """
-    if sampling not in SAMPLINGS:
-        raise ValueError(f"`sampling` must be one of {list(SAMPLINGS)}, got {sampling!r}")
-    if not (dt > 0 and np.isfinite(dt)):
-        raise ValueError(f"`dt` must be a finite number > 0, got {dt!r}")
-    if not (isinstance(n_steps, int | np.integer) and n_steps >= 1):
-        raise ValueError(f"`n_steps` must be an int >= 1, got {n_steps!r}")
+    check_choice("sampling", sampling, SAMPLINGS)
+    dt = check_float("dt", dt, minimum=0, exclusive=True)
+    n_steps = check_int("n_steps", n_steps, minimum=1)
     times = np.asarray(plan.times, np.float64)
     grid = t0 + dt * np.arange(n_steps + 1)
     tol = 1e-6 * max(1.0, abs(times[-1]))

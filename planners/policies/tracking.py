@@ -10,6 +10,7 @@ from planners.plan import Plan
 from planners.policies.base import _PolicyBase, make_tracker
 from planners.policies.observation import env_spec
 from planners.policies.reference import check_plan_matches
+from tsymp_env.checks import check_float
 
 __all__ = ["PlanTrackingPolicy"]
 
@@ -39,15 +40,12 @@ class PlanTrackingPolicy(_PolicyBase):
     def __init__(self, plan: Plan, env: Any = None, *, dt: float | None = None,
                  n_substeps: int = 1, q_position: float = 100.0, q_velocity: float = 10.0,
                  r: float = 1.0, terminal_scale: float = 10.0, sampling: str = "midpoint"):
-        for key, value, strict in (("q_position", q_position, True), ("q_velocity", q_velocity,
-                                   False), ("r", r, True), ("terminal_scale", terminal_scale,
-                                                           False)):
-            if not (np.isfinite(value) and (value > 0 if strict else value >= 0)):
-                raise ValueError(f"`{key}` must be finite and {'>' if strict else '>='} 0, "
-                                 f"got {value!r}")
         self.plan, self.sampling = plan, sampling
-        self.weights = {"q_position": float(q_position), "q_velocity": float(q_velocity),
-                        "r": float(r), "terminal_scale": float(terminal_scale)}
+        self.weights = {key: check_float(key, value, minimum=0, exclusive=strict)
+                        for key, value, strict in (("q_position", q_position, True),
+                                                   ("q_velocity", q_velocity, False),
+                                                   ("r", r, True),
+                                                   ("terminal_scale", terminal_scale, False))}
         self._configure(plan.scenario, env, dt, n_substeps, plan.margin)
         self.tracker = make_tracker(plan, self.scenario, self.dt, 0, self.n_steps,
                                     self.n_substeps, sampling, self.weights)

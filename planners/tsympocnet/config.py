@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from planners.problem import PENALTIES
+from tsymp_env.checks import check_bool, check_choice, check_float, check_int
 
 __all__ = ["TSympOCNetConfig", "load_config"]
 
@@ -40,17 +41,9 @@ _DTYPES = ("float32", "float64")
 INITIAL_GUESSES = ("latent", "routes", "roundabout", "slots")
 
 
-def _positive_int(name: str, value: Any, minimum: int = 1) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError(f"`{name}` must be an int >= {minimum}, got {value!r}")
-
-
-def _positive_float(name: str, value: Any, *, allow_zero: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise TypeError(f"`{name}` must be a number, got {value!r}")
-    if not (value > 0 or (allow_zero and value == 0)) or value != value or value == float("inf"):
-        op = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"`{name}` must be a finite number {op}, got {value!r}")
+def _int(config: Any, name: str, minimum: int = 1) -> None:
+    """Checks an int field (stored as a Python int, so `to_dict` stays JSON-ready)."""
+    object.__setattr__(config, name, check_int(name, getattr(config, name), minimum=minimum))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -130,39 +123,32 @@ class TSympOCNetConfig:
     initial_guess: str = "latent"
 
     def __post_init__(self) -> None:
-        _positive_int("n_modules", self.n_modules)
+        _int(self, "n_modules")
         for name in ("width", "hidden", "pinn_width"):
             if getattr(self, name) is not None:
-                _positive_int(name, getattr(self, name))
-        _positive_int("hidden_layers", self.hidden_layers)
-        _positive_int("pinn_depth", self.pinn_depth)
-        if self.activation not in _ACTIVATIONS:
-            raise ValueError(f"`activation` must be one of {list(_ACTIVATIONS)}, "
-                             f"got {self.activation!r}")
-        _positive_int("stages", self.stages)
-        _positive_int("adam_steps", self.adam_steps, 0)
-        _positive_int("lbfgs_steps", self.lbfgs_steps, 0)
+                _int(self, name)
+        _int(self, "hidden_layers")
+        _int(self, "pinn_depth")
+        check_choice("activation", self.activation, _ACTIVATIONS)
+        _int(self, "stages")
+        _int(self, "adam_steps", 0)
+        _int(self, "lbfgs_steps", 0)
         if self.warmup_steps is not None:
-            _positive_int("warmup_steps", self.warmup_steps, 0)
+            _int(self, "warmup_steps", 0)
         for name in ("learning_rate", "eps0", "l0", "n1", "n2"):
-            _positive_float(name, getattr(self, name))
-        _positive_float("boundary_weight", self.boundary_weight, allow_zero=True)
-        _positive_float("lr_decay", self.lr_decay)
+            check_float(name, getattr(self, name), minimum=0, exclusive=True)
+        check_float("boundary_weight", self.boundary_weight, minimum=0)
+        check_float("lr_decay", self.lr_decay, minimum=0, exclusive=True)
         if self.lr_decay > 1:
             raise ValueError(f"`lr_decay` must be in (0, 1], got {self.lr_decay!r}")
-        _positive_int("n_times", self.n_times, 3)
-        _positive_int("latent_grid", self.latent_grid, 2)
-        if not isinstance(self.warmup, bool):
-            raise TypeError(f"`warmup` must be a bool, got {self.warmup!r}")
-        if self.dtype not in _DTYPES:
-            raise ValueError(f"`dtype` must be one of {list(_DTYPES)}, got {self.dtype!r}")
-        _positive_int("chunk", self.chunk)
-        if self.penalty not in PENALTIES:
-            raise ValueError(f"`penalty` must be one of {list(PENALTIES)}, got {self.penalty!r}")
-        _positive_float("penalty_cutoff", self.penalty_cutoff)
-        if self.initial_guess not in INITIAL_GUESSES:
-            raise ValueError(f"`initial_guess` must be one of {list(INITIAL_GUESSES)}, "
-                             f"got {self.initial_guess!r}")
+        _int(self, "n_times", 3)
+        _int(self, "latent_grid", 2)
+        object.__setattr__(self, "warmup", check_bool("warmup", self.warmup))
+        check_choice("dtype", self.dtype, _DTYPES)
+        _int(self, "chunk")
+        check_choice("penalty", self.penalty, PENALTIES)
+        check_float("penalty_cutoff", self.penalty_cutoff, minimum=0, exclusive=True)
+        check_choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
         if self.initial_guess != "latent" and self.warmup:
             raise ValueError(f"`warmup=True` cannot be combined with `initial_guess="
                              f"{self.initial_guess!r}` (the guess replaces the warm-up's "
@@ -170,7 +156,7 @@ class TSympOCNetConfig:
         if self.penalty == "sum" and self.penalty_cutoff <= max(l for _, l in self.schedule()):
             raise ValueError(f"`penalty_cutoff` ({self.penalty_cutoff!r}) must exceed every "
                              f"stage's l (l0 = {self.l0!r}) for penalty 'sum'")
-        _positive_int("checkpoint_every", self.checkpoint_every)
+        _int(self, "checkpoint_every")
 
     @property
     def warmup_adam_steps(self) -> int:
@@ -210,7 +196,7 @@ class TSympOCNetConfig:
 
     def scaled(self, factor: float) -> TSympOCNetConfig:
         """A copy with Adam, warm-up and L-BFGS steps multiplied by `factor` (> 0)."""
-        _positive_float("steps scale", factor)
+        check_float("steps scale", factor, minimum=0, exclusive=True)
 
         def scale(v: int | None) -> int | None:
             return None if v is None else max(1, round(v * factor)) if v else 0

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.linalg
 
 from planners.problem import ControlProblem
+from tsymp_env.checks import check_int
 
 __all__ = ["LatentTrajectory", "agent_lqr", "hamiltonian_matrix", "interpolate_latent",
            "solve_latent"]
@@ -106,8 +107,7 @@ def solve_latent(problem: ControlProblem, n_grid: int = 1000,
     Raises:
         ValueError: If `n_grid` < 2.
     """
-    if not isinstance(n_grid, int) or n_grid < 2:
-        raise ValueError(f"`n_grid` must be an int >= 2, got {n_grid!r}")
+    n_grid = check_int("n_grid", n_grid, minimum=2)
     m, d, T = problem.n_agents, problem.dim, problem.horizon
     order = 1 if problem.first_order else 2
     Hm = hamiltonian_matrix(*agent_lqr(d, problem.velocity_cost, problem.first_order))

@@ -25,6 +25,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from tsymp_env.checks import check_choice
+
 __all__ = ["MLPParams", "TLSympNetParams", "activation_fn", "apply", "apply_inverse",
            "init_mlp", "init_tl_sympnet", "mlp", "module_coefficients", "module_kind",
            "param_count", "apply_module"]
@@ -57,8 +59,7 @@ def activation_fn(name: str) -> Callable[[jax.Array], jax.Array]:
     """The activation function called `name` (see the config)."""
     table = {"swish": jax.nn.swish, "tanh": jnp.tanh, "sigmoid": jax.nn.sigmoid,
              "gelu": jax.nn.gelu, "softplus": jax.nn.softplus}
-    if name not in table:
-        raise ValueError(f"`activation` must be one of {sorted(table)}, got {name!r}")
+    check_choice("activation", name, sorted(table))
     return table[name]
 
 

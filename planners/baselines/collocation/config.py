@@ -7,6 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from tsymp_env.checks import check_choice, check_float, check_int
+
 __all__ = ["CollocationConfig", "CollocationWarmStart", "GUESSES"]
 
 GUESSES = ("auto", "roundabout", "grid", "slots")
@@ -54,23 +56,13 @@ class CollocationConfig:
     verbose: bool = False
 
     def __post_init__(self) -> None:
-        for key in ("n_intervals", "max_rounds", "max_iter", "rk4_substeps"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"`{key}` must be an int >= 1, got {value!r}")
-        if isinstance(self.n_output, bool) or not isinstance(self.n_output, int) \
-                or self.n_output < 3:
-            raise ValueError(f"`n_output` must be an int >= 3, got {self.n_output!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"`seed` must be an int >= 0, got {self.seed!r}")
-        for key in ("margin", "roundabout", "buffer"):
-            if not getattr(self, key) >= 0:
-                raise ValueError(f"`{key}` must be >= 0, got {getattr(self, key)!r}")
-        for key in ("activation", "tol"):
-            if not getattr(self, key) > 0:
-                raise ValueError(f"`{key}` must be > 0, got {getattr(self, key)!r}")
-        if self.guess not in GUESSES:
-            raise ValueError(f"`guess` must be one of {list(GUESSES)}, got {self.guess!r}")
+        for key, minimum in (("n_intervals", 1), ("max_rounds", 1), ("max_iter", 1),
+                             ("rk4_substeps", 1), ("n_output", 3), ("seed", 0)):
+            object.__setattr__(self, key, check_int(key, getattr(self, key), minimum=minimum))
+        for key, exclusive in (("margin", False), ("roundabout", False), ("buffer", False),
+                               ("activation", True), ("tol", True)):
+            check_float(key, getattr(self, key), minimum=0, exclusive=exclusive)
+        check_choice("guess", self.guess, GUESSES)
         if self.time_limit is not None and not self.time_limit > 0:
             raise ValueError(f"`time_limit` must be > 0 seconds or None, got {self.time_limit!r}")
 

@@ -262,8 +262,8 @@ def test_grid_guess_threads_the_maze() -> None:
     ("n_intervals", 2.5, "`n_intervals` must be an int >= 1"),
     ("n_output", 2, "`n_output` must be an int >= 3"),
     ("seed", -1, "`seed` must be an int >= 0"),
-    ("margin", -0.1, "`margin` must be >= 0"),
-    ("activation", 0.0, "`activation` must be > 0"),
+    ("margin", -0.1, "`margin` must be a finite number >= 0"),
+    ("activation", 0.0, "`activation` must be a finite number > 0"),
     ("time_limit", 0.0, "`time_limit` must be > 0 seconds or None"),
     ("guess", "straight", "`guess` must be one of"),
 ])

@@ -233,9 +233,9 @@ def test_bad_replay_options_raise(kwargs, match):
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"q_position": 0.0}, "`q_position` must be finite and > 0"),
-    ({"r": float("nan")}, "`r` must be finite"),
-    ({"terminal_scale": -1.0}, "`terminal_scale` must be finite and >= 0"),
+    ({"q_position": 0.0}, "`q_position` must be a finite number > 0"),
+    ({"r": float("nan")}, "`r` must be a finite number > 0, got nan"),
+    ({"terminal_scale": -1.0}, "`terminal_scale` must be a finite number >= 0"),
     ({"n_substeps": 0}, "`n_substeps` must be an int >= 1"),
 ])
 def test_bad_tracking_options_raise(kwargs, match):
