@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from scripts import load_script
 
+from planners.validation import symmetry
 from planners.validation.rotated import quarter_turn_of, single_agent_scenario
 from planners.validation.symmetry import rotated_eps_scales
 from tsymp_env.builtins import make_scenario
@@ -145,7 +146,7 @@ def test_four_part_with_overrides_writes_its_own_key(monkeypatch: pytest.MonkeyP
                                l=4e-4, single_cost=0.13, runtime_s=0.1, message="ok")
 
     monkeypatch.setattr(rp, "run_plan", run_plan)
-    monkeypatch.setattr(rp, "validate_by_rotation", validate_by_rotation)
+    monkeypatch.setattr(symmetry, "validate_by_rotation", validate_by_rotation)
     rp.main(["--parts", "four", "--four-seeds", "2", "--seed-start", "3", "--scale", "0.05",
              "--no-shoot-four", "--four-config", '{"penalty": "sum", "penalty_cutoff": 0.1}',
              "--four-key", "four_agents_sum", "--out", str(out)])
