@@ -21,7 +21,8 @@ not jump; only p' does), the adaptive integrator resolves the switches by step
 rejection, and the variational equations omit the saltation terms at the
 switches, which are O(eps) small. Newton then converges linearly rather than
 quadratically near a switch, which is why it is damped (Armijo backtracking on
-|S|) and started from the plan's p(0), not from an arbitrary guess.
+|S|, :func:`planners.validation.newton.damped_newton`) and started from the plan's
+p(0), not from an arbitrary guess.
 
 Layouts: the problem's x = (all positions, all velocities) and p likewise
 (:mod:`tsymp_env.dynamics`); a plan's costates (K, M, 2 dim) hold per drone the
@@ -41,6 +42,7 @@ import numpy as np
 from planners.plan import Plan, validate_plan
 from planners.problem import ControlProblem
 from planners.validation.flows import _Flow
+from planners.validation.newton import damped_newton
 
 __all__ = [
     "ShootingReport",
@@ -226,39 +228,103 @@ def solve_shooting(problem: ControlProblem, p0: Any, *, eps: float, l: float,
         raise ValueError(f"`p0` must have shape ({n},) for this problem, got {guess.shape}")
     if not np.all(np.isfinite(guess)):
         raise ValueError(f"`p0` must be finite, got {guess.tolist()!r}")
+    t_out = _output_times(times, horizon)
+    nodes = np.linspace(0.0, horizon, segments + 1)
+    unknowns = _initial_unknowns(guess, nodes, guess_times, guess_states)
+    with jax.enable_x64(True):
+        system = _ShootingSystem(_Flow(problem, nodes, t_out, float(eps), float(l), method,
+                                       float(rtol), float(atol)), problem.x0, problem.xT)
+        newton = damped_newton(system.residual, system.linearize, unknowns, tol=tol,
+                               max_iterations=max_iterations)
+        if newton.status == "residual_failed":
+            return ShootingSolution(False, guess, math.inf, math.inf, 0, t_out,
+                                    np.full((t_out.size, 2 * n), np.nan),
+                                    _MESSAGES["residual_failed"])
+        states = system.flow.dense(system.starts(newton.x))
+    message = _MESSAGES[newton.status].format(norm=newton.residual_norm, tol=tol,
+                                              max_iterations=max_iterations)
+    return ShootingSolution(newton.converged, newton.x[:n].copy(), newton.residual_norm,
+                            newton.initial_residual_norm, newton.iterations, t_out, states,
+                            message)
+
+
+# solve_shooting's message for each status of damped_newton, phrased as a fix.
+_MESSAGES = {
+    "converged": "converged",
+    "residual_failed": ("the initial value problem from the guess failed (left the room by "
+                        "far, blew up or the integrator failed); start from a closer costate, "
+                        "use more `segments`, or a larger `l`"),
+    "linearization_failed": ("variational integration failed; try a tighter `rtol` or "
+                             "method='Radau'"),
+    "stalled": ("Newton stalled at residual {norm:.3e} (no descent along the Newton step); "
+                "start from a closer costate or use more `segments`"),
+    "max_iterations": ("not converged in {max_iterations} Newton iterations: residual "
+                       "{norm:.3e} > tol = {tol:.1e}; raise `max_iterations` or `tol`"),
+}
+
+
+def _output_times(times: Any | None, horizon: float) -> np.ndarray:
+    """The output times (1001 uniform ones if None), checked and clipped to [0, T]."""
     t_out = np.linspace(0.0, horizon, 1001) if times is None else np.asarray(times, np.float64)
     if t_out.ndim != 1 or t_out.size < 2 or np.any(np.diff(t_out) <= 0) \
             or t_out[0] < -1e-9 or t_out[-1] > horizon + 1e-9:
         raise ValueError(f"`times` must increase strictly inside [0, {horizon}], got shape "
                          f"{t_out.shape}")
-    t_out = np.clip(t_out, 0.0, horizon)
-    nodes = np.linspace(0.0, horizon, segments + 1)
-    x0, xT = problem.x0, problem.xT
-    unknowns = guess
-    if segments > 1:
-        if guess_times is None or guess_states is None:
-            raise ValueError("`segments` > 1 needs `guess_times` and `guess_states` (the "
-                             "guess of (x, p) at the interior nodes), got None")
-        gt, gs = np.asarray(guess_times, np.float64), np.asarray(guess_states, np.float64)
-        if gt.ndim != 1 or gs.shape != (gt.size, 2 * n) or not np.all(np.isfinite(gs)):
-            raise ValueError(f"`guess_states` must be finite with shape ({gt.size}, {2 * n}) "
-                             f"matching `guess_times` {gt.shape}, got {gs.shape}")
-        interior = np.stack([np.interp(nodes[1:-1], gt, gs[:, j]) for j in range(2 * n)], -1)
-        unknowns = np.concatenate([guess, interior.ravel()])
+    return np.clip(t_out, 0.0, horizon)
 
-    def starts(u: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.concatenate([x0, u[:n]])[None],
-                               u[n:].reshape(segments - 1, 2 * n)])
 
-    def residual(u: np.ndarray, jacobian: bool = False) -> Any:
-        zs = starts(u)
-        out = flow.ends(zs, jacobian)
+def _initial_unknowns(guess: np.ndarray, nodes: np.ndarray, guess_times: Any | None,
+                      guess_states: Any | None) -> np.ndarray:
+    """p0, then for multiple shooting the guessed (x, p) at the interior nodes."""
+    if nodes.size == 2:
+        return guess
+    n = guess.size
+    if guess_times is None or guess_states is None:
+        raise ValueError("`segments` > 1 needs `guess_times` and `guess_states` (the "
+                         "guess of (x, p) at the interior nodes), got None")
+    gt, gs = np.asarray(guess_times, np.float64), np.asarray(guess_states, np.float64)
+    if gt.ndim != 1 or gs.shape != (gt.size, 2 * n) or not np.all(np.isfinite(gs)):
+        raise ValueError(f"`guess_states` must be finite with shape ({gt.size}, {2 * n}) "
+                         f"matching `guess_times` {gt.shape}, got {gs.shape}")
+    interior = np.stack([np.interp(nodes[1:-1], gt, gs[:, j]) for j in range(2 * n)], -1)
+    return np.concatenate([guess, interior.ravel()])
+
+
+class _ShootingSystem:
+    """The shooting equations of one flow: continuity gaps, then x(T) - xT.
+
+    The unknowns u are p0 followed by the (x, p) of the N - 1 interior nodes.
+    """
+
+    def __init__(self, flow: _Flow, x0: np.ndarray, xT: np.ndarray):
+        self.flow, self.x0, self.xT = flow, x0, xT
+        self.n, self.segments = x0.size, flow.nodes.size - 1
+
+    def starts(self, u: np.ndarray) -> np.ndarray:
+        """The phase-space state at the start of every segment, shape (N, 2 n)."""
+        n = self.n
+        return np.concatenate([np.concatenate([self.x0, u[:n]])[None],
+                               u[n:].reshape(self.segments - 1, 2 * n)])
+
+    def residual(self, u: np.ndarray) -> np.ndarray | None:
+        """The residual at `u`, or None where the integration fails."""
+        out = self._evaluate(u, False)
+        return None if out is None else out[0]
+
+    def linearize(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """The residual and its Jacobian (variational equations), or None on failure."""
+        return self._evaluate(u, True)
+
+    def _evaluate(self, u: np.ndarray, jacobian: bool) -> Any:
+        n, segments = self.n, self.segments
+        zs = self.starts(u)
+        out = self.flow.ends(zs, jacobian)
         if out is None:
             return None
         ends = out[:, :2 * n]
-        r = np.concatenate([(ends[:-1] - zs[1:]).ravel(), ends[-1, :n] - xT])
+        r = np.concatenate([(ends[:-1] - zs[1:]).ravel(), ends[-1, :n] - self.xT])
         if not jacobian:
-            return r
+            return r, None
         sens = out[:, 2 * n:].reshape(segments, 2 * n, 2 * n)
         jac = np.zeros((r.size, u.size))
         for j, phi in enumerate(sens):
@@ -274,48 +340,6 @@ def solve_shooting(problem: ControlProblem, p0: Any, *, eps: float, l: float,
                 cols = n + 2 * n * j
                 jac[rows, cols:cols + 2 * n] -= np.eye(2 * n)
         return r, jac
-
-    with jax.enable_x64(True):
-        flow = _Flow(problem, nodes, t_out, float(eps), float(l), method, float(rtol),
-                     float(atol))
-        first = residual(unknowns)
-        if first is None:
-            message = ("the initial value problem from the guess failed (left the room by "
-                       "far, blew up or the integrator failed); start from a closer costate, "
-                       "use more `segments`, or a larger `l`")
-            return ShootingSolution(False, guess, math.inf, math.inf, 0, t_out,
-                                    np.full((t_out.size, 2 * n), np.nan), message)
-        initial = norm = float(np.linalg.norm(first))
-        iterations, message = 0, "converged"
-        while norm > tol and iterations < max_iterations:
-            out = residual(unknowns, jacobian=True)
-            if out is None:
-                message = "variational integration failed; try a tighter `rtol` or method='Radau'"
-                break
-            r, jac = out
-            step = np.linalg.lstsq(jac, -r, rcond=None)[0]
-            iterations += 1
-            alpha, accepted = 1.0, False
-            while alpha >= 1.0 / 1024:
-                trial = residual(unknowns + alpha * step)
-                if trial is not None and np.linalg.norm(trial) < (1.0 - 1e-4 * alpha) * norm:
-                    unknowns, norm = unknowns + alpha * step, float(np.linalg.norm(trial))
-                    accepted = True
-                    break
-                alpha *= 0.5
-            if not accepted:
-                message = (f"Newton stalled at residual {norm:.3e} (no descent along the Newton "
-                           "step); start from a closer costate or use more `segments`")
-                break
-        converged = norm <= tol
-        if converged:
-            message = "converged"
-        elif message == "converged":
-            message = (f"not converged in {max_iterations} Newton iterations: residual "
-                       f"{norm:.3e} > tol = {tol:.1e}; raise `max_iterations` or `tol`")
-        states = flow.dense(starts(unknowns))
-    return ShootingSolution(bool(converged), unknowns[:n].copy(), norm, initial, iterations,
-                            t_out, states, message)
 
 
 def validate_by_shooting(plan: Plan, *, eps: float | None = None, l: float | None = None,
