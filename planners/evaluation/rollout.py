@@ -83,10 +83,6 @@ class EvaluationConfig:
         return EnvOptions(render_mode=render_mode,
                           **{name: getattr(self, name) for name in _ENV_FIELDS})
 
-    def env_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``DroneSwarmEnv`` (and ``DroneSwarmGymEnv``)."""
-        return {name: getattr(self, name) for name in _ENV_FIELDS}
-
 
 def make_env(scenario: Scenario, config: EvaluationConfig,
              render_mode: str | None = None) -> Any:
