@@ -278,7 +278,7 @@ def run_one(method: str, scenario: Any, time_limit: float) -> dict[str, Any]:
     wall = time.perf_counter() - started
     report = verify_plan(plan, scenario)
     scores = trajectory_metrics(scenario, plan.times, plan.positions, plan.velocities)
-    attempts = plan.meta.metric("attempts")
+    attempts = plan.meta.metrics.get("attempts")  # the escalation ladder's, where it ran
     return {"method": method, "scenario": scenario.name, "feasible": report.feasible,
             "cost_true": scores["cost_true"], "cost": scores["cost"], "runtime_s": wall,
             "attempts": len(attempts) if isinstance(attempts, list) else 1,

@@ -74,3 +74,20 @@ def test_bad_corpus_input_errors(tmp_path):
         corpus.generate_corpus(n=2)
     with pytest.raises(ValueError, match=r"`k` must be in \[0, 48\), got 48"):
         corpus.corpus_family(48)
+
+
+def test_run_one_verifies_the_plan_and_the_table_compares_with_ipopt(monkeypatch):
+    import planners.registry
+    from tests.plan_helpers import CubicPlanner
+
+    monkeypatch.setattr(planners.registry, "make_planner", lambda name, **kw: CubicPlanner(201))
+    entry, scenario = next((e, s) for e, s in ENTRIES if e["family"] == "open_swap"
+                           and not np.any(s.start_velocities))
+    row = corpus.run_one("auto", scenario, time_limit=10.0)
+    # Drones swapping to their antipodes on rest-to-rest straight lines meet at the origin.
+    assert row["feasible"] is False and "overlap" in row["failures"]
+    assert row["attempts"] == 1 and row["cost_true"] > 0
+    rows = [{**row, "method": m, "scenario": "s", "dim": 3, "n_agents": 2, "feasible": True,
+             "cost_true": c} for m, c in (("ipopt", 2.0), ("auto", 2.1))]
+    table = corpus.format_table(rows)
+    assert "| s | 3 | 2 | auto | yes | 2.1 | 1.050 |" in table

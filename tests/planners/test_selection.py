@@ -131,3 +131,10 @@ def test_bad_input_errors():
         prove_infeasible(_enclosed_goal(), max_cells=10)
     with pytest.raises(TypeError, match="`scenario` must be a Scenario or a scenario name"):
         default_preset(3)
+
+
+def test_spheres_across_3d_lines_choose_slots():
+    sphere = Circle(center=[0.0, 0.2, 0.0], radius=0.1)  # across drone 0's line only
+    scenario = _two_drones([sphere], dim=3, room=None)
+    assert scenario_features(scenario).blocked_by_circles == 1
+    assert choose_preset(scenario)[0] == "fast-swarm3d"
