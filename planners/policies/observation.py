@@ -41,7 +41,9 @@ def env_spec(env: Any) -> EnvSpec:
                         f"and `dt`), got {type(env).__name__}")
     scenario, dt = env.scenario, float(env.dt)
     n_steps = int(getattr(env, "n_steps", None) or round(scenario.horizon / dt))
-    return EnvSpec(scenario, dt, n_steps, int(getattr(env, "n_substeps", 1)))
+    options = getattr(env, "options", None)  # tsymp_env.options.EnvOptions
+    n_substeps = getattr(options, "n_substeps", None) or getattr(env, "n_substeps", 1)
+    return EnvSpec(scenario, dt, n_steps, int(n_substeps))
 
 
 def state_from_observation(observations: dict[str, np.ndarray] | np.ndarray, n_agents: int,
