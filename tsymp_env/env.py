@@ -241,6 +241,11 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         return self._core.dt
 
     @property
+    def n_substeps(self) -> int:
+        """RK4 substeps per step (the `n_substeps` argument)."""
+        return self.options.n_substeps
+
+    @property
     def n_steps(self) -> int:
         """Steps from t = 0 to the horizon T (T / dt)."""
         return self._core.n_steps
