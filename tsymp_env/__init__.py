@@ -14,6 +14,7 @@ from tsymp_env.builtins import BUILTIN_SCENARIOS, make_scenario
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.geometry import Geometry
 from tsymp_env.gym_env import DroneSwarmGymEnv
+from tsymp_env.options import EnvOptions
 from tsymp_env.registration import ENV_ID, register_envs
 from tsymp_env.scenario import Box, Circle, Scenario, Segment, load_scenario, save_scenario
 
@@ -25,6 +26,7 @@ __all__ = [
     "Circle",
     "DroneSwarmEnv",
     "DroneSwarmGymEnv",
+    "EnvOptions",
     "Geometry",
     "Scenario",
     "Segment",
