@@ -33,14 +33,15 @@ PLAN_SCHEMA_VERSION = 1
 _ARRAYS = ("times", "positions", "velocities", "controls", "costates")
 
 # The names of `PlanMeta.metrics` that tools read, written down once: the scores of
-# `tsymp_env.metrics.trajectory_metrics`, the run data of the planners and the IPOPT
-# baseline's solver report. `PlanMeta.metric` refuses any other name.
+# `tsymp_env.metrics.trajectory_metrics`, the run data of the planners, the IPOPT
+# baseline's solver report and a verified pipeline's verdict and attempts.
+# `PlanMeta.metric` refuses any other name.
 METRIC_KEYS = (
     "cost", "cost_true", "cost_control", "cost_costate", "min_pair_clearance",
     "min_obstacle_clearance", "min_wall_clearance", "min_clearance", "collision_steps",
     "terminal_error", "terminal_velocity_error", "start_error", "start_velocity_error",
     "kinematic_error", "hamiltonian_residual", "runtime_s", "iterations", "steps", "seed",
-    "status", "converged", "rounds", "lazy_constraints",
+    "status", "converged", "rounds", "lazy_constraints", "feasible", "attempts",
 )
 
 
