@@ -132,7 +132,7 @@ def test_a_new_entry_is_one_change(monkeypatch):
     class CubicOptions:
         n_points: int = 401
 
-    spec = PlannerSpec(summary="cubic Hermite paths (collision-blind)",
+    spec = PlannerSpec(summary="cubic Hermite paths (collision-blind)", label="cubic",
                        options=lambda: CubicOptions,
                        build=lambda o: CubicPlanner(o.n_points))
     monkeypatch.setitem(registry.PLANNERS, "cubic", spec)
