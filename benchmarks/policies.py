@@ -72,7 +72,9 @@ def get_plan(name: str, scenario: Scenario, args: argparse.Namespace) -> tuple[P
 
 
 def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) -> Any:
-    if kind == "replay":
+    if kind == "replay":  # the stored rows: the plan's control sampled at each step's midpoint
+        return PlanReplayPolicy(plan, feedforward="sampled")
+    if kind == "replay-tracked":  # the default replay: controls discretised for the env
         return PlanReplayPolicy(plan)
     if kind == "track":
         return PlanTrackingPolicy(plan)
@@ -86,7 +88,7 @@ def sampling_study(scenario: Scenario, plan: Plan) -> dict[str, Any]:
     """Replay with each control sampling, no disturbance: error from the planned path."""
     out = {}
     for sampling in SAMPLINGS:
-        policy = PlanReplayPolicy(plan, sampling=sampling)
+        policy = PlanReplayPolicy(plan, sampling=sampling, feedforward="sampled")
         report = evaluate_policy(policy, scenario, EvaluationConfig(episodes=1))
         e = report["episodes"][0]
         out[sampling] = {"terminal_error": e["terminal_error"],
@@ -107,7 +109,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="IPOPT: seconds per plan")
     parser.add_argument("--scenarios", nargs="+", choices=sorted(SCENARIOS),
                         default=["room_swap_8", "maze"])
-    parser.add_argument("--policies", nargs="+", choices=("replay", "track", "replan"),
+    parser.add_argument("--policies", nargs="+",
+                        choices=("replay", "replay-tracked", "track", "replan"),
                         default=["replay", "track", "replan"])
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--replan-episodes", type=int, default=None,

@@ -34,7 +34,8 @@ def lanes(drag: float) -> Scenario:
 
 def error(plan: Plan, s: Scenario, n_steps: int, sampling: str) -> float:
     env = DroneSwarmEnv(s, dt=s.horizon / n_steps)
-    flown = rollout(PlanReplayPolicy(plan, env, sampling=sampling), env, seed=0)
+    policy = PlanReplayPolicy(plan, env, sampling=sampling, feedforward="sampled")
+    flown = rollout(policy, env, seed=0)
     planned = np.stack([np.stack([np.interp(flown.times, plan.times, plan.positions[:, i, j])
                                   for j in range(s.dim)], -1) for i in range(s.n_agents)], 1)
     return float(np.abs(flown.positions - planned).max())

@@ -41,7 +41,7 @@ def test_replay_reproduces_the_plan_with_the_order_of_its_sampling():
         env = lanes_env(3, 1.0, dt=scenario.horizon / n)
         exact = cubic_plan(scenario, n + 1).positions  # the plan at the step times
         for sampling, errs in errors.items():
-            flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling), env)
+            flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling, feedforward="sampled"), env)
             errs.append(np.abs(flown.positions - exact).max())
     order = {s: np.log2(np.array(e[:-1]) / np.array(e[1:])) for s, e in errors.items()}
     assert np.all(order["midpoint"] > 1.8), errors  # second order: error ~ dt^2
@@ -56,7 +56,7 @@ def test_midpoint_replays_a_piecewise_constant_plan_exactly_and_average_does_not
     final = plan.positions[-1]
     end = {}
     for sampling in ("midpoint", "average"):
-        flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling), env)
+        flown = _fly(PlanReplayPolicy(plan, env, sampling=sampling, feedforward="sampled"), env)
         end[sampling] = np.abs(flown.positions[-1] - final).max()
     assert end["midpoint"] < 1e-5 and end["average"] > 100 * end["midpoint"], end
 
@@ -65,7 +65,7 @@ def test_sampling_average_is_exact_for_velocities_without_drag():
     env = lanes_env(3, dt=0.4)
     scenario = env.scenario
     plan = cubic_plan(scenario, 1001)
-    flown = _fly(PlanReplayPolicy(plan, env), env)
+    flown = _fly(PlanReplayPolicy(plan, env, feedforward="sampled"), env)
     exact = cubic_plan(scenario, 26)
     assert np.abs(flown.velocities - exact.velocities).max() < 1e-5
 
