@@ -25,14 +25,14 @@ from typing import Any
 
 from planners.plan import Plan
 from planners.registry import PLANNERS, make_planner
+from tsymp_env.checks import check_choice, check_int
 
 __all__ = ["REPLANNERS", "make_replanner"]
 
 
 def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
            ) -> tuple[Any, Any]:
-    if isinstance(n_intervals, bool) or not (isinstance(n_intervals, int) and n_intervals >= 2):
-        raise ValueError(f"`n_intervals` must be an int >= 2, got {n_intervals!r}")
+    n_intervals = check_int("n_intervals", n_intervals, minimum=2)
     planner = make_planner("ipopt", n_intervals=n_intervals, margin=plan.margin,
                            time_limit=time_limit)
     return planner, plan
@@ -43,8 +43,7 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
     from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import default_preset, preset
 
-    if isinstance(steps, bool) or not (isinstance(steps, int) and steps >= 1):
-        raise ValueError(f"`steps` must be an int >= 1, got {steps!r}")
+    steps = check_int("steps", steps, minimum=1)
     meta = plan.meta
     base = (TSympOCNetConfig.from_dict(meta.config, source="plan meta config")
             if meta.planner == "tsympocnet" and meta.config else
@@ -80,7 +79,6 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.
     """
-    if kind not in REPLANNERS:
-        raise ValueError(f"`kind` must be one of {list(REPLANNERS)}, got {kind!r}")
+    check_choice("kind", kind, REPLANNERS)
     return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
                          params=params, seed=seed)

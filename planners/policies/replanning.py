@@ -11,6 +11,7 @@ from planners.plan import Plan
 from planners.policies.base import Planner, _PolicyBase, _Tracker, make_tracker
 from planners.policies.observation import env_spec
 from planners.policies.reference import check_plan_matches
+from tsymp_env.checks import check_int
 from tsymp_env.metrics import clearance_minima
 from tsymp_env.scenario import Scenario
 
@@ -58,13 +59,10 @@ class ReplanningPolicy(_PolicyBase):
         if not callable(getattr(planner, "plan", None)):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "
                             f"{type(planner).__name__}")
-        if not (isinstance(every, int) and every >= 1):
-            raise ValueError(f"`every` must be an int >= 1, got {every!r}")
+        every = check_int("every", every, minimum=1)
         if error_threshold is not None and not error_threshold > 0:
             raise ValueError(f"`error_threshold` must be > 0 or None, got {error_threshold!r}")
-        if not (isinstance(min_remaining_steps, int) and min_remaining_steps >= 1):
-            raise ValueError(f"`min_remaining_steps` must be an int >= 1, got "
-                             f"{min_remaining_steps!r}")
+        min_remaining_steps = check_int("min_remaining_steps", min_remaining_steps, minimum=1)
         base = plan.scenario if plan is not None else scenario
         if base is None:
             if env is None:
