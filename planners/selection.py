@@ -26,6 +26,7 @@ from scipy import ndimage
 
 from planners.guesses.closed_form import cubic_plan
 from planners.tsympocnet.presets import LARGE_SWARM
+from tsymp_env.checks import check_float, check_int
 from tsymp_env.geometry import (
     clearances_numpy,
     obstacle_clearances,
@@ -296,13 +297,10 @@ def prove_infeasible(scenario: Scenario, *, margin: float = 0.0, max_cells: int 
     """
     if not isinstance(scenario, Scenario):
         raise TypeError(f"`scenario` must be a Scenario, got {type(scenario).__name__}")
-    if isinstance(margin, bool) or not isinstance(margin, (int, float)) or not (
-            math.isfinite(margin) and margin >= 0):
-        raise ValueError(f"`margin` must be a finite number >= 0, got {margin!r}")
+    check_float("margin", margin, minimum=0)
     if max_cells is None:
         max_cells = 40_000 if scenario.dim == 2 else 125_000
-    if isinstance(max_cells, bool) or not isinstance(max_cells, int) or max_cells < 64:
-        raise ValueError(f"`max_cells` must be an int >= 64, got {max_cells!r}")
+    max_cells = check_int("max_cells", max_cells, minimum=64)
     radius = scenario.radius + float(margin)
     out = _overlaps(scenario, radius)
     if out or not scenario.obstacles:  # a room alone is convex: always connected

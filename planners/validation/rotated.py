@@ -40,6 +40,7 @@ import numpy as np
 from planners.plan import Plan, validate_plan
 from planners.problem import ControlProblem
 from planners.validation.shooting import plan_penalty_parameters, solve_shooting
+from tsymp_env.checks import check_float
 from tsymp_env.geometry import obstacle_clearances, wall_clearances
 from tsymp_env.metrics import published_cost
 from tsymp_env.scenario import Scenario
@@ -220,9 +221,7 @@ def validate_by_rotation(plan: Plan, *, eps: float | None = None, l: float | Non
     """
     start = time.perf_counter()
     plan = validate_plan(plan, "plan")
-    if isinstance(eps_scale, bool) or not isinstance(eps_scale, (int, float)) \
-            or not 0 < eps_scale < float("inf"):
-        raise ValueError(f"`eps_scale` must be a finite number > 0, got {eps_scale!r}")
+    eps_scale = check_float("eps_scale", eps_scale, minimum=0, exclusive=True)
     segments = tuple(segments)
     if not segments or any(isinstance(s, bool) or not isinstance(s, int) or s < 1
                            for s in segments):

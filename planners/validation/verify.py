@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from planners.plan import Plan
+from tsymp_env.checks import check_choice, check_float, check_int
 from tsymp_env.dynamics import rk4_step
 from tsymp_env.geometry import obstacle_clearances, pair_clearances, wall_clearances
 from tsymp_env.scenario import Box, Circle, Scenario, Segment
@@ -66,11 +67,7 @@ class Tolerances:
 
     def __post_init__(self) -> None:
         for name in ("clearance", "position", "velocity", "open_loop", "control"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and value >= 0):
-                raise ValueError(f"`Tolerances.{name}` must be a finite number >= 0, "
-                                 f"got {value!r}")
+            check_float(f"Tolerances.{name}", getattr(self, name), minimum=0)
 
 
 def _length(x: float) -> str:
@@ -157,8 +154,7 @@ class VerificationReport(NamedTuple):
 
     def worst(self, kind: str) -> ConstraintCheck | None:
         """The worst check of `kind` (None when the scenario has no constraint of it)."""
-        if kind not in KINDS:
-            raise ValueError(f"`kind` must be one of {list(KINDS)}, got {kind!r}")
+        check_choice("kind", kind, KINDS)
         found = [c for c in self.checks if c.kind == kind]
         if not found:
             return None
@@ -262,8 +258,7 @@ def _check_inputs(plan: Any, scenario: Any, n_times: Any, hold: str) -> tuple[Pl
         scenario = plan.scenario
     if not isinstance(scenario, Scenario):
         raise TypeError(f"`scenario` must be a Scenario or None, got {type(scenario).__name__}")
-    if isinstance(n_times, bool) or not isinstance(n_times, (int, np.integer)) or n_times < 3:
-        raise ValueError(f"`n_times` must be an int >= 3, got {n_times!r}")
+    n_times = check_int("n_times", n_times, minimum=3)
     if hold not in ("midpoint", "start"):
         raise ValueError(f"`hold` must be 'midpoint' or 'start', got {hold!r}")
     times = np.asarray(plan.times, np.float64)
