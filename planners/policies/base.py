@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 
@@ -10,17 +10,12 @@ from planners.plan import Plan
 from planners.policies.lqr import tracking_gains
 from planners.policies.observation import env_spec, state_from_observation
 from planners.policies.reference import PlanReference, check_plan_matches, resample_plan
+from planners.registry import Planner  # the one planner protocol, re-exported
 from tsymp_env.checks import check_float, check_int
 from tsymp_env.options import DEFAULT_STEPS_PER_HORIZON
 from tsymp_env.scenario import Scenario
 
 __all__ = ["Planner", "make_tracker"]
-
-
-class Planner(Protocol):
-    """Anything that plans a scenario, warm-started: ``planners.pipeline.TSympOCNetPlanner``."""
-
-    def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]: ...
 
 
 class _Tracker:
