@@ -1,9 +1,10 @@
 """The four-drone warm-up phase alone, per seed: is its first-order solution symmetric?
 
-Runs exactly the trainer's warm-up phase (:func:`planners.tsympocnet.trainer.train` with
-``warmup``: the same network initialisation ``fold_in(key, 1000)``, the same task keys
-``fold_in(key, task)``, the same (eps, l) stages, Adam then L-BFGS per stage) on the
-first-order problem w' = u of ``four_agents``, and reports per seed:
+Runs the trainer's warm-up tasks alone (:func:`planners.tsympocnet.trainer.run_tasks` on
+the warm-up tasks of :func:`~planners.tsympocnet.trainer.plan_tasks`: the same network
+initialisation ``fold_in(key, 1000)``, task keys ``fold_in(key, task)``, (eps, l) stages,
+Adam then L-BFGS per stage as :func:`~planners.tsympocnet.trainer.train` with
+``warmup``) on the first-order problem w' = u of ``four_agents``, and reports per seed:
 
 - ``symmetry_error``, ``symmetric_rotating``: the benchmark's quarter-turn criterion
   (:func:`planners.validation.symmetry.quarter_turn_symmetry`) on the first-order trajectory;
@@ -34,7 +35,7 @@ import numpy as np
 from planners.problem import ControlProblem
 from planners.tsympocnet.loss import tsympocnet_model
 from planners.tsympocnet.presets import preset
-from planners.tsympocnet.trainer import Trainer, warmup_problem
+from planners.tsympocnet.trainer import Trainer, plan_tasks, run_tasks, task_data, warmup_problem
 from tsymp_env.builtins import make_scenario
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -47,22 +48,9 @@ def warmup_only(seed: int, cfg: Any) -> dict[str, Any]:
     problem = ControlProblem.from_scenario(make_scenario("four_agents"), **cfg.problem_options())
     warm = warmup_problem(problem)
     tr = Trainer(tsympocnet_model(warm, cfg), warm, cfg)
-    key = jax.random.PRNGKey(seed)
-    params = tr.model.init(jax.random.fold_in(key, 1000))
-    task = 0
-    for eps, l in cfg.schedule():
-        data = tr.stage_data(warm, eps, l)
-        for kind, steps in (("adam", cfg.warmup_adam_steps), ("lbfgs", cfg.lbfgs_steps)):
-            if not steps:
-                continue
-            state = tr.init_state(params, kind, jax.random.fold_in(key, task))
-            chunk, length = ((tr.adam_chunk, tr.adam_chunk_len) if kind == "adam"
-                             else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
-            while int(state.step) < steps:
-                n = jnp.asarray(min(length, steps - int(state.step)), jnp.int32)
-                state = chunk(state, data, n)
-            params = state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
-            task += 1
+    tasks = [t for t in plan_tasks(cfg, with_warmup=True) if t.phase == "warmup"]
+    params, _ = run_tasks({"warmup": tr}, tasks, key=jax.random.PRNGKey(seed))
+    data = task_data(tr, tasks[-1], None)
     t = jnp.linspace(0.0, warm.horizon, 201)
     x, p, _, _ = tr.model.trajectory(params, data.latent, t)
     w, u = np.asarray(x, np.float64).reshape(-1, 4, 2), np.asarray(p, np.float64).reshape(-1, 4, 2)
