@@ -16,6 +16,7 @@ import os
 from planners.commands import add_scenario_arguments, scenario_from_args
 from planners.evaluation.compare import compare_methods, markdown_table, write_comparison
 from planners.evaluation.rollout import EvaluationConfig
+from planners.extras import require_extra
 
 __all__ = ["register", "run"]
 
@@ -48,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    require_extra("render", "matplotlib", feature="the bar chart compare.png")
+    if args.model:
+        require_extra("rl", "stable_baselines3", "torch", feature="--model")
     scenario = scenario_from_args(args)
     if args.wind is not None and len(args.wind) != scenario.dim:
         raise ValueError(f"--wind must have {scenario.dim} components for {scenario.name!r}, "

@@ -14,9 +14,12 @@ import os
 from collections.abc import Callable
 from typing import Any
 
+from planners.commands import require_gif_writer
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, write_evaluation
+from planners.extras import require_extra
 from planners.plan import Plan, load_plan
 from planners.policies.replanners import REPLANNERS
+from planners.registry import PLANNERS
 from tsymp_env.scenario import Scenario
 
 __all__ = ["POLICY_BUILDERS", "register", "run"]
@@ -119,6 +122,12 @@ POLICY_BUILDERS: dict[str, Callable[[argparse.Namespace, Plan, Scenario], Any]] 
 def run(args: argparse.Namespace) -> int:
     if (args.plan is None) == (args.model is None):
         raise ValueError("give exactly one of --plan PLAN or --model DIR")
+    if args.model is not None:
+        require_extra("rl", "stable_baselines3", "torch", feature="--model")
+    elif args.policy == "replan" and PLANNERS[args.replanner].extra:
+        require_extra(PLANNERS[args.replanner].extra, feature=f"--replanner {args.replanner}")
+    if args.gif:
+        require_gif_writer()
     if args.model is not None:  # an SB3 run: same evaluation, through predict()
         from planners.rl.policy import load_policy
 
