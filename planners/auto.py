@@ -32,19 +32,18 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
-from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.pipeline import PlanResult, plan_scenario
 from planners.plan import Plan
-from planners.policies.replay import PlanReplayPolicy
 from planners.selection import Infeasibility, choose_preset, prove_infeasible
 from planners.tsympocnet.config import INITIAL_GUESSES, TSympOCNetConfig
 from planners.tsympocnet.presets import preset as get_preset
-from planners.validation.verify import VerificationReport, verify_plan
+from planners.validation.verify import VerificationReport
+from planners.verdict import fly_plan, judge_plan
 from tsymp_env.checks import check_bool, check_float, check_int
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DEFAULT_MARGIN", "EXIT_INFEASIBLE", "EXIT_UNSOLVABLE", "Attempt", "AutoOptions",
-           "AutoResult", "InfeasibleScenarioError", "fly_plan", "plan_auto"]
+           "AutoPlanner", "AutoResult", "InfeasibleScenarioError", "fly_plan", "plan_auto"]
 
 #: Safety margin (m) added to the drones' radius by default: plans at zero clearance do
 #: not survive the environment's discretisation.
@@ -168,65 +167,6 @@ class AutoResult(NamedTuple):
     reason: str
 
 
-def fly_plan(plan: Plan, scenario: Scenario | None = None,
-             goal_tolerance: float = 0.02) -> dict[str, Any]:
-    """Replays `plan` open loop in the environment at its default step, no disturbance.
-
-    Returns:
-        ``success`` (no collision and every drone within `goal_tolerance` of its goal at
-        T), ``collision_steps``, ``terminal_error`` and ``min_clearance`` of the flight.
-    """
-    scenario = plan.scenario if scenario is None else scenario
-    report = evaluate_policy(PlanReplayPolicy(plan), scenario,
-                             EvaluationConfig(episodes=1, goal_tolerance=goal_tolerance))
-    episode = report["episodes"][0]
-    return {"success": bool(episode["success"]),
-            "collision_steps": int(episode["collision_steps"]),
-            "terminal_error": float(episode["terminal_error"]),
-            "min_clearance": episode.get("min_clearance")}
-
-
-class _Outcome(NamedTuple):
-    result: PlanResult
-    report: VerificationReport
-    flight: dict[str, Any] | None
-
-    @property
-    def failures(self) -> tuple[Any, ...]:
-        """The verification's failures that count: with a flight, the open-loop drift of
-        the plan's own controls is superseded by the flight of the controls discretised
-        for the environment (the ones a replay holds)."""
-        return tuple(c for c in self.report.failures
-                     if not (c.kind == "open_loop" and self.flight is not None))
-
-    @property
-    def feasible(self) -> bool:
-        return not self.failures and (self.flight is None or self.flight["success"])
-
-    def score(self) -> float:
-        """Larger is better: the most negative signed failure (0 when feasible)."""
-        worst = 0.0
-        for check in self.failures:
-            signed = check.value if check.kind in ("pair", "obstacle", "wall") else -check.value
-            worst = min(worst, signed)
-        if self.flight is not None and not self.flight["success"]:
-            worst = min(worst, -float(self.flight["terminal_error"]),
-                        -1e-3 * self.flight["collision_steps"])
-        return worst
-
-
-def _verdict(outcome: _Outcome) -> str:
-    failures = outcome.failures
-    parts = [c.message() for c in failures[:3]]
-    if len(failures) > 3:
-        parts.append(f"... and {len(failures) - 3} more")
-    flight = outcome.flight
-    if flight is not None and not flight["success"]:
-        parts.append(f"replayed in the environment: {flight['collision_steps']} collision "
-                     f"step(s), terminal error {flight['terminal_error']:.3g}")
-    return ("infeasible: " + "; ".join(parts)) if parts else "feasible"
-
-
 def _other_guesses(config: TSympOCNetConfig, scenario: Scenario) -> list[str]:
     """The initial guesses not yet tried, most promising first for the scenario."""
     order = ["routes", "slots", "roundabout"] if scenario.dim == 2 else ["slots", "roundabout"]
@@ -263,26 +203,26 @@ def _ladder(first: _Rung, scenario: Scenario, best: Callable[[], _Rung | None],
 
 def _run_rung(rung: _Rung, scenario: Scenario, options: AutoOptions, warm: Plan | None,
               time_left: float) -> PlanResult:
+    """The rung's plan with its verdict (``PlanResult.verdict``)."""
     if rung.method == "ipopt":
         from planners.registry import make_planner
 
         planner = make_planner("ipopt", margin=rung.margin,
                                time_limit=max(1.0, time_left))
         plan, _ = planner.plan(scenario, warm)
-        return PlanResult(plan=plan, params=None, history=[])
+        return PlanResult(plan=plan, params=None, history=[],
+                          verdict=judge_plan(plan, scenario, fly=options.fly))
     return plan_scenario(scenario, config=rung.config, seed=options.seed, margin=rung.margin,
-                         n_times=options.n_times, progress=options.progress)
+                         n_times=options.n_times, progress=options.progress, fly=options.fly)
 
 
-def _finish(outcome: _Outcome, attempts: list[Attempt], reason: str) -> AutoResult:
-    plan = outcome.result.plan
-    metrics = {**plan.meta.metrics, "feasible": outcome.feasible,
-               "attempts": [a._asdict() for a in attempts],
-               "verification": outcome.report.to_dict(), "flight": outcome.flight}
-    plan = plan._replace(meta=plan.meta.replace(metrics=metrics))
-    return AutoResult(plan=plan, params=outcome.result.params, history=outcome.result.history,
-                      feasible=outcome.feasible, attempts=tuple(attempts),
-                      report=outcome.report, flight=outcome.flight, reason=reason)
+def _finish(result: PlanResult, attempts: list[Attempt], reason: str) -> AutoResult:
+    verdict = result.verdict
+    metrics = {**verdict.plan.meta.metrics, "attempts": [a._asdict() for a in attempts]}
+    plan = verdict.plan._replace(meta=verdict.plan.meta.replace(metrics=metrics))
+    return AutoResult(plan=plan, params=result.params, history=result.history,
+                      feasible=verdict.feasible, attempts=tuple(attempts),
+                      report=verdict.report, flight=verdict.flight, reason=reason)
 
 
 def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
@@ -322,54 +262,71 @@ def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
         config = config.scaled(options.steps_scale)
     start = time.perf_counter()
     attempts: list[Attempt] = []
-    outcomes: list[tuple[_Rung, _Outcome]] = []
+    outcomes: list[tuple[_Rung, PlanResult]] = []
 
     def best() -> _Rung | None:
-        ranked = [(o.score(), -i, r) for i, (r, o) in enumerate(outcomes)
-                  if r.method != "ipopt"]
+        ranked = [(r.verdict.score(), -i, rung) for i, (rung, r) in enumerate(outcomes)
+                  if rung.method != "ipopt"]
         return max(ranked, key=lambda x: x[:2])[2] if ranked else None
+
+    def record(rung: _Rung, runtime: float, feasible: bool, cost: float | None,
+               verdict: str) -> None:
+        guess = None if rung.config is None else rung.config.initial_guess
+        attempts.append(Attempt(rung.name, rung.method, rung.preset, guess, rung.margin,
+                                runtime, feasible, cost, verdict))
+        if log:
+            log(f"attempt {len(attempts)} ({rung.name}, margin {1e3 * rung.margin:g} mm): "
+                f"{verdict} ({runtime:.1f} s)")
 
     first = _Rung("chosen preset" if options.config is None else "given config",
                   "tsympocnet", name, config, float(options.margin))
     for rung in _ladder(first, scenario, best, options):
         elapsed = time.perf_counter() - start
         if attempts and elapsed >= options.time_limit:
-            attempts.append(Attempt(rung.name, rung.method, rung.preset,
-                                    None if rung.config is None else rung.config.initial_guess,
-                                    rung.margin, 0.0, False, None,
-                                    f"skipped: time limit {options.time_limit:g} s reached"))
+            record(rung, 0.0, False, None, f"skipped: time limit {options.time_limit:g} s reached")
             continue
         t0 = time.perf_counter()
         warm = None
         if rung.method == "ipopt" and outcomes:
-            warm = max(outcomes, key=lambda ro: ro[1].score())[1].result.plan
+            warm = max((r for _, r in outcomes), key=lambda r: r.verdict.score()).plan
         try:
             result = _run_rung(rung, scenario, options, warm, options.time_limit - elapsed)
         except (ValueError, RuntimeError, ImportError) as err:
-            attempts.append(Attempt(rung.name, rung.method, rung.preset,
-                                    None if rung.config is None else rung.config.initial_guess,
-                                    rung.margin, time.perf_counter() - t0, False, None,
-                                    f"failed: {err}"))
-            if log:
-                log(f"attempt {len(attempts)} ({rung.name}): failed: {err}")
+            record(rung, time.perf_counter() - t0, False, None, f"failed: {err}")
             continue
-        report = verify_plan(result.plan, scenario)
-        flight = fly_plan(result.plan, scenario) if options.fly else None
-        outcome = _Outcome(result, report, flight)
-        outcomes.append((rung, outcome))
+        outcomes.append((rung, result))
         cost = result.plan.meta.metric("cost")
-        attempts.append(Attempt(rung.name, rung.method, rung.preset,
-                                None if rung.config is None else rung.config.initial_guess,
-                                rung.margin, time.perf_counter() - t0, outcome.feasible,
-                                None if cost is None or not math.isfinite(cost) else float(cost),
-                                _verdict(outcome)))
-        if log:
-            log(f"attempt {len(attempts)} ({rung.name}, margin {1e3 * rung.margin:g} mm): "
-                f"{'feasible' if outcome.feasible else _verdict(outcome)} "
-                f"({attempts[-1].runtime_s:.1f} s)")
-        if outcome.feasible:
-            return _finish(outcome, attempts, reason)
+        record(rung, time.perf_counter() - t0, result.verdict.feasible,
+               None if cost is None or not math.isfinite(cost) else float(cost),
+               result.verdict.message())
+        if result.verdict.feasible:
+            return _finish(result, attempts, reason)
     if not outcomes:
         raise RuntimeError("no attempt produced a plan: "
                            + "; ".join(f"{a.rung}: {a.verdict}" for a in attempts))
-    return _finish(max((o for _, o in outcomes), key=_Outcome.score), attempts, reason)
+    return _finish(max((r for _, r in outcomes), key=lambda r: r.verdict.score()), attempts,
+                   reason)
+
+
+class AutoPlanner:
+    """The ``auto`` entry of :data:`planners.registry.PLANNERS`: :func:`plan_auto` behind
+    the planner protocol.
+
+    Args:
+        options: The :class:`AutoOptions`.
+        log: Called with one line per attempt, or None.
+    """
+
+    def __init__(self, options: AutoOptions | None = None,
+                 log: Callable[[str], None] | None = None):
+        self.options = AutoOptions() if options is None else options
+        self.log = log
+
+    def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:
+        """Plans `scenario`; the plan's metrics say whether it is feasible.
+
+        Raises:
+            InfeasibleScenarioError: If the scenario is proven infeasible before training.
+        """
+        result = plan_auto(scenario, self.options, log=self.log)
+        return result.plan, result.params

@@ -5,7 +5,9 @@ inflated by ``margin``), trains TSympOCNet or the PINN baseline, evaluates it on
 ``n_times`` uniform times from 0 to T and returns a validated :class:`Plan`
 (positions, velocities, controls u = B^T p, costates) whose ``meta`` records the
 scenario, planner, config, metrics, margin and the final (eps, l) of the schedule
-(so a shooting validator can rebuild H_{eps,l}).
+(so a shooting validator can rebuild H_{eps,l}), and the verdict of
+:func:`planners.verdict.judge_plan` (``metrics["feasible"]``, ``verification``,
+``flight``): a caller cannot mistake an infeasible plan for a feasible one.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from planners.tsympocnet.loss import hamiltonian_residuals, uniform_times
 from planners.tsympocnet.presets import default_preset
 from planners.tsympocnet.presets import preset as get_preset
 from planners.tsympocnet.trainer import TrainResult, train
+from planners.verdict import Verdict, judge_plan
 from tsymp_env.builtins import make_scenario
 from tsymp_env.metrics import trajectory_metrics
 from tsymp_env.scenario import Scenario
@@ -44,11 +47,13 @@ class PlanResult(NamedTuple):
         plan: The validated plan on `n_times` uniform times.
         params: Trained parameters (pass as `init_params` to warm-start a later solve).
         history: One dict per chunk of steps (phase, stage, kind, step, loss, ...).
+        verdict: The plan's verification (and flight), also in its metrics.
     """
 
     plan: Plan
     params: Any
     history: list[dict[str, Any]]
+    verdict: Verdict | None = None
 
 
 def resolve_config(config: TSympOCNetConfig | None = None, preset: str | None = None
@@ -119,7 +124,7 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
                   config: TSympOCNetConfig | None = None, preset: str | None = None,
                   seed: int = 0, margin: float = 0.0, init_params: Any = None,
                   n_times: int = 1001, progress: bool = False, checkpoint_dir: str | None = None,
-                  resume: bool = False) -> PlanResult:
+                  resume: bool = False, fly: bool = True) -> PlanResult:
     """Plans `scenario` with TSympOCNet (or the PINN baseline).
 
     Args:
@@ -138,9 +143,11 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
         progress: Show a progress bar.
         checkpoint_dir: Directory for the training checkpoint.
         resume: Resume from the checkpoint in `checkpoint_dir`.
+        fly: Also replay the plan in the environment for its verdict.
 
     Returns:
-        The plan, the trained parameters and the training history.
+        The plan (its verdict in ``meta.metrics``), the trained parameters, the training
+        history and the verdict.
 
     Raises:
         ValueError: On an unknown method or preset, bad `seed`/`n_times`/`margin`.
@@ -150,11 +157,11 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
         raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
     # One place checks the options: the registry's options type of this method.
     TSympOCNetOptions(config=config, preset=preset, seed=seed, margin=margin, n_times=n_times,
-                      progress=progress, checkpoint_dir=checkpoint_dir, resume=resume)
+                      progress=progress, checkpoint_dir=checkpoint_dir, resume=resume, fly=fly)
     if not isinstance(scenario, Scenario):
         scenario = make_scenario(scenario)
     if config is None and preset is None:
-        preset = default_preset(scenario.name, scenario.n_agents)
+        preset = default_preset(scenario)
     cfg = resolve_config(config, preset)
     problem = ControlProblem.from_scenario(scenario, margin=margin, **cfg.problem_options())
     with _precision(cfg):
@@ -170,7 +177,9 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
                     margin=float(margin), eps=eps, l=l, seed=int(seed),
                     warmup_velocities=result.warmup_velocities)
     plan = validate_plan(Plan(times, pos, vel, ctrl, cost, meta), "plan_scenario")
-    return PlanResult(plan=plan, params=result.params, history=result.history)
+    verdict = judge_plan(plan, scenario, fly=fly)
+    return PlanResult(plan=verdict.plan, params=result.params, history=result.history,
+                      verdict=verdict)
 
 
 class TSympOCNetPlanner:
@@ -222,5 +231,5 @@ class TSympOCNetPlanner:
         result = plan_scenario(scenario, method=self.method, config=o.config, preset=o.preset,
                                seed=o.seed, margin=o.margin, init_params=warm_start,
                                n_times=o.n_times, progress=o.progress,
-                               checkpoint_dir=o.checkpoint_dir, resume=o.resume)
+                               checkpoint_dir=o.checkpoint_dir, resume=o.resume, fly=o.fly)
         return result.plan, result.params

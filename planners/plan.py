@@ -42,6 +42,7 @@ METRIC_KEYS = (
     "terminal_error", "terminal_velocity_error", "start_error", "start_velocity_error",
     "kinematic_error", "hamiltonian_residual", "runtime_s", "iterations", "steps", "seed",
     "status", "converged", "rounds", "lazy_constraints", "feasible", "attempts",
+    "verification", "flight",
 )
 
 

@@ -12,6 +12,9 @@ The command line (``tsymp plan --method``), the re-planning policies
 benchmarks read this one list. Adding a method is one :class:`PlannerSpec` entry in
 :data:`PLANNERS`.
 
+- ``auto`` (the default of ``tsymp plan``): :class:`planners.auto.AutoPlanner` with
+  :class:`planners.auto.AutoOptions`: the preset chosen from what the scenario contains,
+  every plan verified and flown, an escalation ladder until one passes.
 - ``tsympocnet``: TSympOCNet, :class:`planners.pipeline.TSympOCNetPlanner` with
   :class:`TSympOCNetOptions`.
 - ``pinn``: the PINN baseline, the same planner class and options.
@@ -39,6 +42,7 @@ from planners.plan import Plan
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.loss import tsympocnet_model
 from planners.tsympocnet.presets import preset as get_preset
+from tsymp_env.checks import check_bool
 from tsymp_env.scenario import Scenario
 
 __all__ = ["PLANNERS", "Planner", "PlannerSpec", "TSympOCNetOptions", "make_options",
@@ -65,6 +69,8 @@ class TSympOCNetOptions:
         progress: Show a progress bar.
         checkpoint_dir: Directory for the training checkpoint.
         resume: Resume from the checkpoint in `checkpoint_dir`.
+        fly: Also replay the plan in the environment for its verdict
+            (:func:`planners.verdict.judge_plan`).
 
     Raises:
         ValueError: On an unknown preset, a bad seed, margin or `n_times`, or `resume`
@@ -80,6 +86,7 @@ class TSympOCNetOptions:
     progress: bool = False
     checkpoint_dir: str | None = None
     resume: bool = False
+    fly: bool = True
 
     def __post_init__(self) -> None:
         if self.config is not None and not isinstance(self.config, TSympOCNetConfig):
@@ -98,6 +105,7 @@ class TSympOCNetOptions:
             raise ValueError(f"`n_times` must be an int >= 3, got {self.n_times!r}")
         if self.resume and not self.checkpoint_dir:
             raise ValueError("`resume=True` needs a `checkpoint_dir`")
+        check_bool("fly", self.fly)
 
 
 def make_options(options_type: type, options: Mapping[str, Any], *, planner: str) -> Any:
@@ -170,7 +178,22 @@ class PlannerSpec:
     replayable: bool = True
 
 
+def _auto_options() -> type:
+    from planners.auto import AutoOptions
+
+    return AutoOptions
+
+
+def _auto_planner(options: Any) -> Planner:
+    from planners.auto import AutoPlanner
+
+    return AutoPlanner(options, log=print if options.progress else None)
+
+
 PLANNERS: dict[str, PlannerSpec] = {
+    "auto": PlannerSpec(summary="the pipeline chosen from the scenario, verified, escalated "
+                                "until feasible (default)", label="TSympOCNet (auto)",
+                        options=_auto_options, build=_auto_planner),
     "tsympocnet": PlannerSpec(summary="TSympOCNet (symplectic network + latent LQR)",
                               label="TSympOCNet",
                               options=_network_options, build=_network_planner("tsympocnet"),

@@ -11,6 +11,7 @@ from planners.commands.plan import (
     describe_config,
     enable_compile_cache,
     print_metrics,
+    print_verdict,
     write_outputs,
 )
 from planners.registry import make_planner
@@ -35,13 +36,15 @@ def run(args: argparse.Namespace) -> int:
     enable_compile_cache()
     scenario = make_scenario("room_swap", n_agents=args.agents)
     config, name = build_config(args)
-    planner = make_planner("tsympocnet", config=config, seed=args.seed, margin=args.margin,
+    margin = 0.0 if args.margin is None else args.margin  # the published-style default row
+    planner = make_planner("tsympocnet", config=config, seed=args.seed, margin=margin,
                            progress=not args.no_progress)
     plan, _ = planner.plan(scenario)
     plan = plan._replace(meta=plan.meta.replace(preset=name))
     paths = write_outputs(plan, args.out, gif=True)
     print(f"demo: room_swap with {scenario.n_agents} drones, {describe_config(name, args)}:")
     print_metrics(plan.meta)
+    print_verdict(plan.meta)
     for path in paths.values():
         print(f"wrote {path}")
     return 0

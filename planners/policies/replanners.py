@@ -47,7 +47,7 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
     meta = plan.meta
     base = (TSympOCNetConfig.from_dict(meta.config, source="plan meta config")
             if meta.planner == "tsympocnet" and meta.config else
-            preset(default_preset(plan.scenario.name, plan.scenario.n_agents)))
+            preset(default_preset(plan.scenario)))
     final_eps, final_l = base.schedule()[-1]
     eps = float(final_eps if meta.eps is None else meta.eps)
     l = float(final_l if meta.l is None else meta.l)

@@ -12,7 +12,7 @@ from planners.tsympocnet.config import TSympOCNetConfig
 from tsymp_env.checks import check_choice
 from tsymp_env.scenario import Scenario
 
-__all__ = ["LARGE_SWARM", "PRESETS", "default_preset", "preset", "preset_for_scenario"]
+__all__ = ["LARGE_SWARM", "PRESETS", "default_preset", "preset"]
 
 _PUBLISHED_ROOM = TSympOCNetConfig()  # every default is the published room-swap setting
 
@@ -60,53 +60,32 @@ PRESETS["fast-four_agents"] = PRESETS["published-four_agents"].scaled(0.5).repla
     warmup=False, initial_guess="roundabout", penalty="sum", penalty_cutoff=0.1)
 
 LARGE_SWARM = 64  # drones from which `default_preset` is "fast-large"
-# Built-in scenarios with a default of their own (by their published preset).
-_FAST_OF_PUBLISHED = {"published-maze": "fast-maze", "published-four_agents": "fast-four_agents",
-                      "published-swarm3d": "fast-swarm3d"}
-
-
 def preset(name: str) -> TSympOCNetConfig:
     """The named preset (see :data:`PRESETS`)."""
     check_choice("preset", name, sorted(PRESETS))
     return PRESETS[name]
 
 
-def preset_for_scenario(scenario_name: str) -> str | None:
-    """The published preset of a built-in scenario name (``room_swap_8`` -> room_swap)."""
-    for base in ("room_swap", "single_obstacle", "four_agents", "maze", "swarm3d"):
-        if scenario_name == base or scenario_name.startswith(base + "_"):
-            return f"published-{base}"
-    return None
-
-
-def default_preset(scenario: Scenario | str, n_agents: int | None = None) -> str:
+def default_preset(scenario: Scenario) -> str:
     """The preset ``tsymp plan`` (and ``plan_scenario``) uses without a preset or config.
 
-    Given a :class:`~tsymp_env.scenario.Scenario`, the preset is chosen from what the
-    scenario contains (:func:`planners.selection.choose_preset`), so a renamed copy of a
-    built-in gets the built-in's preset: "fast-maze" where walls or boxes block the
-    straight lines of a 2-D room (from the straight-line start its paths end up through
-    the walls), "fast-swarm3d" where boxes block them elsewhere (from the roundabout,
-    drones fly through the boxes), "fast-large" for :data:`LARGE_SWARM` drones or more
-    (from the straight lines the room swap jams head-on in the middle and the published
-    max penalty pushes one pair per time sample), "fast-four_agents" for drones swapping
-    round a circle (from the straight lines most seeds end in an asymmetric local
-    optimum), "fast" for everything else (``planners.pipeline.DEFAULT_PRESET``). The
-    measurements behind each are in ``docs/planner.md``.
+    Chosen from what the scenario contains, never from its name
+    (:func:`planners.selection.choose_preset`), so a renamed copy of a built-in gets the
+    built-in's preset: "fast-maze" where walls or boxes block the straight lines of a 2-D
+    room (from the straight-line start its paths end up through the walls),
+    "fast-swarm3d" where boxes block them elsewhere (from the roundabout, drones fly
+    through the boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the
+    straight lines the room swap jams head-on in the middle and the published max penalty
+    pushes one pair per time sample), "fast-four_agents" for drones swapping round a
+    circle (from the straight lines most seeds end in an asymmetric local optimum),
+    "fast" for everything else (``planners.pipeline.DEFAULT_PRESET``). The measurements
+    behind each are in ``docs/planner.md``.
 
-    Given a scenario name (the older call, kept for callers that have no scenario), the
-    built-in's preset by name and `n_agents`; pass the scenario instead.
+    Raises:
+        TypeError: If `scenario` is not a Scenario.
     """
-    if isinstance(scenario, Scenario):
-        from planners.selection import choose_preset  # it imports LARGE_SWARM from here
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"`scenario` must be a Scenario, got {type(scenario).__name__}")
+    from planners.selection import choose_preset  # it imports LARGE_SWARM from here
 
-        return choose_preset(scenario)[0]
-    if not isinstance(scenario, str):
-        raise TypeError(f"`scenario` must be a Scenario or a scenario name, got "
-                        f"{type(scenario).__name__}")
-    published = preset_for_scenario(scenario)
-    if published in _FAST_OF_PUBLISHED:
-        return _FAST_OF_PUBLISHED[published]
-    if n_agents is not None and n_agents >= LARGE_SWARM:
-        return "fast-large"
-    return "fast"
+    return choose_preset(scenario)[0]

@@ -26,18 +26,19 @@ def _tiny_config(tmp_path, suffix=".json"):
 def test_tsymp_plan_writes_plan_and_metrics(tmp_path, capsys, monkeypatch):
     monkeypatch.setenv("TSYMP_JAX_CACHE", "0")  # keep the test process's JAX config untouched
     out = tmp_path / "run"
-    code = main(["plan", "--scenario", "room_swap", "--agents", "4", "--config",
-                 str(_tiny_config(tmp_path, ".toml")), "--out", str(out), "--no-progress",
-                 "--seed", "2", "--margin", "0.005"])
-    assert code == 0
+    code = main(["plan", "--scenario", "room_swap", "--agents", "4", "--method", "tsympocnet",
+                 "--config", str(_tiny_config(tmp_path, ".toml")), "--out", str(out),
+                 "--no-progress", "--seed", "2", "--margin", "0.005"])
     plan = load_plan(out / "plan.npz")
     metrics = json.loads((out / "metrics.json").read_text())
+    assert code == (0 if metrics["feasible"] else 3)  # the verdict decides the exit code
     assert metrics == plan.meta.metrics
     assert metrics["iterations"] == 200 and metrics["seed"] == 2
     assert plan.meta.margin == 0.005 and plan.positions.shape == (1001, 4, 2)
     assert plan.meta.config["hidden"] == 8 and plan.meta.preset is None  # a config file
     out = capsys.readouterr().out
     assert "min_pair_clearance" in out and "config " in out and "preset" not in out
+    assert "verdict" in out
 
 
 def test_tsymp_plan_errors(tmp_path, capsys, monkeypatch):
@@ -91,6 +92,7 @@ def test_tsymp_plan_refuses_options_the_method_does_not_take(tmp_path, capsys, f
 
 
 def test_tsymp_plan_refuses_a_time_limit_for_a_network(tmp_path, capsys):
-    args = ["plan", "--scenario", "single_obstacle", "--time-limit", "5", "--out", str(tmp_path)]
+    args = ["plan", "--scenario", "single_obstacle", "--method", "tsympocnet", "--time-limit", "5",
+            "--out", str(tmp_path)]
     assert main(args) == 2
     assert "--method tsympocnet does not take --time-limit" in capsys.readouterr().err

@@ -15,6 +15,7 @@ import planners.auto as auto
 from planners.auto import AutoOptions, InfeasibleScenarioError, plan_auto
 from planners.pipeline import PlanResult
 from planners.tsympocnet.presets import preset
+from planners.verdict import fly_plan, judge_plan
 from tsymp_env.scenario import Box, Circle, Scenario, Segment
 
 ROOM = [[-0.6, 0.6], [-0.6, 0.6]]
@@ -36,14 +37,20 @@ def _enclosed_goal() -> Scenario:
                     obstacles=walls)
 
 
+def _judged(plan, scenario, fly):
+    """What plan_scenario returns: the plan with its verdict."""
+    verdict = judge_plan(plan, scenario, fly=fly)
+    return PlanResult(plan=verdict.plan, params=None, history=[], verdict=verdict)
+
+
 @pytest.fixture
 def straight_lines(monkeypatch):
     """Every network rung returns the straight cubic; counts the calls."""
     calls = []
 
-    def fake(scenario, *, config, seed, margin, n_times, progress):
+    def fake(scenario, *, config, seed, margin, n_times, progress, fly):
         calls.append((config.initial_guess, margin, config.adam_steps))
-        return PlanResult(plan=cubic_plan(scenario, 401), params=None, history=[])
+        return _judged(cubic_plan(scenario, 401), scenario, fly)
 
     monkeypatch.setattr(auto, "plan_scenario", fake)
     return calls
@@ -113,9 +120,9 @@ def test_without_the_ladder_the_first_verdict_is_final(straight_lines):
 
 
 def test_a_rung_that_raises_is_recorded_and_the_ladder_goes_on(monkeypatch):
-    def fails(scenario, *, config, **kwargs):
+    def fails(scenario, *, config, fly, **kwargs):
         if config.initial_guess == "routes":
-            return PlanResult(plan=cubic_plan(scenario, 401), params=None, history=[])
+            return _judged(cubic_plan(scenario, 401), scenario, fly)
         raise ValueError("no grid path for drone 0")
 
     monkeypatch.setattr(auto, "plan_scenario", fails)
@@ -148,6 +155,6 @@ def test_the_plan_is_checked_against_the_true_radius():
     """A plan made with a margin is still verified and flown at the scenario's radius."""
     scenario = parallel_lanes(2)
     plan = cubic_plan(scenario, 401)
-    flight = auto.fly_plan(plan, scenario)
+    flight = fly_plan(plan, scenario)
     assert flight["success"] and flight["collision_steps"] == 0
     assert np.isfinite(flight["terminal_error"]) and flight["terminal_error"] < 1e-4

@@ -9,6 +9,7 @@ from plan_helpers import CubicPlanner
 from scripts import load_script
 
 from planners import registry
+from planners.auto import AutoPlanner
 from planners.cli import build_parser
 from planners.pipeline import METHODS, TSympOCNetPlanner
 from planners.plan import Plan
@@ -23,7 +24,9 @@ from planners.registry import (
 from planners.tsympocnet.presets import preset
 from tsymp_env.builtins import make_scenario
 
-OPTIONS = {"tsympocnet": {"preset": "fast-maze", "seed": 3, "margin": 0.01, "n_times": 51},
+OPTIONS = {"auto": {"seed": 1, "margin": 0.004, "time_limit": 60.0, "steps_scale": 0.1,
+                    "ipopt": False},
+           "tsympocnet": {"preset": "fast-maze", "seed": 3, "margin": 0.01, "n_times": 51},
            "pinn": {"config": preset("fast").scaled(0.1), "seed": 2},
            "ipopt": {"n_intervals": 20, "margin": 0.01, "time_limit": 30.0, "guess": "slots"}}
 
@@ -33,7 +36,9 @@ def _fields(options):
 
 
 def _options_of(planner):
-    return planner.options if isinstance(planner, TSympOCNetPlanner) else planner.config
+    if isinstance(planner, TSympOCNetPlanner | AutoPlanner):
+        return planner.options
+    return planner.config
 
 
 def test_options_cover_every_entry():
@@ -65,7 +70,7 @@ def test_defaults_are_the_options_types_defaults():
 
 def test_unknown_names_and_options_are_refused():
     with pytest.raises(ValueError, match=r"unknown planner 'rrt'; registered are "
-                                         r"\['tsympocnet', 'pinn', 'ipopt'\]"):
+                                         r"\['auto', 'tsympocnet', 'pinn', 'ipopt'\]"):
         make_planner("rrt")
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['stepz'\] for planner "
                                          r"'tsympocnet'; allowed are \['config', 'preset'"):

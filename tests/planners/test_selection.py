@@ -19,8 +19,11 @@ BUILTINS = [("single_obstacle", {}), ("single_obstacle", {"drag": 1.0}),
 @pytest.mark.parametrize("name, options", BUILTINS)
 def test_builtins_and_renamed_copies_get_the_published_default(name, options):
     scenario = make_scenario(name, **options)
-    # The reference: the per-name table that chose the built-ins' presets until now.
-    expected = default_preset(scenario.name, scenario.n_agents)
+    # The reference: the presets the built-ins were measured with (docs/planner.md).
+    expected = {"maze": "fast-maze", "swarm3d": "fast-swarm3d",
+                "four_agents": "fast-four_agents"}.get(name, "fast")
+    if scenario.n_agents >= 64:
+        expected = "fast-large"
     preset, reason = choose_preset(scenario)
     assert preset == expected and preset in PRESETS and reason
     renamed = scenario.replace(name="warehouse")
@@ -129,7 +132,7 @@ def test_bad_input_errors():
         prove_infeasible(_enclosed_goal(), margin=-0.1)
     with pytest.raises(ValueError, match="`max_cells` must be an int >= 64, got 10"):
         prove_infeasible(_enclosed_goal(), max_cells=10)
-    with pytest.raises(TypeError, match="`scenario` must be a Scenario or a scenario name"):
+    with pytest.raises(TypeError, match="`scenario` must be a Scenario, got int"):
         default_preset(3)
 
 

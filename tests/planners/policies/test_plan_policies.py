@@ -342,7 +342,7 @@ def test_tsympocnet_replanner_of_a_foreign_plan_starts_from_the_scenario_default
         scenario = make_scenario("room_swap", n_agents=n_agents)
         plan = cubic_plan(scenario, 101)  # planner "cubic": no network config to reuse
         planner, _ = make_replanner("tsympocnet", plan, steps=40)
-        expected = preset(default_preset(scenario.name, n_agents))
+        expected = preset(default_preset(scenario))
         assert planner.config.penalty == expected.penalty
         assert planner.config.initial_guess == expected.initial_guess
     assert planner.config.penalty == "sum"  # 64 drones: fast-large

@@ -31,7 +31,7 @@ def test_preset_is_the_measured_benchmark_config() -> None:
                           "--four-config", json.dumps(MEASURED),
                           "--four-key", "four_agents_roundabout_sum_scale_0.5"])
     assert rp.four_config(args) == preset("fast-four_agents")
-    assert default_preset("four_agents") == "fast-four_agents"
+    assert default_preset(make_scenario("four_agents")) == "fast-four_agents"
     # Every stage's l lies below the cut-off, so a plan whose pairs keep 0.1 apart
     # separates into four single-drone problems at the same eps.
     assert list(rotated_eps_scales(preset("fast-four_agents"))) == [1.0]

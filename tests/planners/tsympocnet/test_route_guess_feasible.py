@@ -21,46 +21,49 @@ def _args(**kw):
     return argparse.Namespace(**{**base, **kw})
 
 
-@pytest.mark.parametrize("name, expected", [
-    ("maze", "fast-maze"), ("maze_drag", "fast-maze"), ("room_swap", "fast"),
-    ("room_swap_8", "fast"), ("four_agents", "fast-four_agents"), ("swarm3d", "fast-swarm3d"),
-    ("my_file", "fast"), ("amaze", "fast")])
-def test_default_preset_by_scenario_name(name, expected):
-    assert default_preset(name) == expected
+@pytest.mark.parametrize("name, options, expected", [
+    ("maze", {}, "fast-maze"), ("maze", {"drag": 1.0}, "fast-maze"),
+    ("room_swap", {}, "fast"), ("room_swap", {"n_agents": 32}, "fast"),
+    ("room_swap", {"n_agents": 64}, "fast-large"), ("room_swap", {"n_agents": 128}, "fast-large"),
+    ("four_agents", {}, "fast-four_agents"), ("swarm3d", {}, "fast-swarm3d"),
+    ("single_obstacle", {}, "fast")])
+def test_default_preset_of_the_builtins_and_of_renamed_copies(name, options, expected):
+    scenario = make_scenario(name, **options)
+    for copy in (scenario, scenario.replace(name="my_file"), scenario.replace(name="room_swap")):
+        assert default_preset(copy) == expected
+        assert build_config(_args(), copy) == (preset(expected), expected)
     assert expected in PRESETS
-
-
-@pytest.mark.parametrize("name, n_agents, expected", [
-    ("room_swap_32", 32, "fast"), ("room_swap_64", 64, "fast-large"),
-    ("room_swap_128", 128, "fast-large"), ("swarm3d", 100, "fast-swarm3d"),
-    ("maze", 4, "fast-maze"), ("custom", 63, "fast")])
-def test_default_preset_by_size(name, n_agents, expected):
-    assert default_preset(name, n_agents) == expected
-    assert build_config(_args(), name, n_agents) == (preset(expected), expected)
     assert preset("fast-large").initial_guess == "roundabout"
     assert preset("fast-large").penalty == "sum"
     assert preset("fast-swarm3d").initial_guess == "slots"
 
 
+def test_default_preset_needs_a_scenario():
+    with pytest.raises(TypeError, match="`scenario` must be a Scenario, got str"):
+        default_preset("maze")
+
+
 def test_fast_is_still_the_library_default():
-    assert DEFAULT_PRESET == "fast" and default_preset("room_swap") == DEFAULT_PRESET
+    assert DEFAULT_PRESET == "fast"
+    assert default_preset(make_scenario("room_swap")) == DEFAULT_PRESET
     assert preset("fast").initial_guess == "latent"
     assert preset("fast-maze").initial_guess == "routes"
 
 
 def test_build_config_picks_fast_maze_only_without_preset_and_config(tmp_path):
-    assert build_config(_args(), "maze") == (preset("fast-maze"), "fast-maze")
-    assert build_config(_args(), "room_swap") == (preset("fast"), "fast")
-    assert build_config(_args(preset="fast"), "maze") == (preset("fast"), "fast")
-    # Without a scenario name (tsymp demo) the default stays "fast".
+    maze = make_scenario("maze")
+    assert build_config(_args(), maze) == (preset("fast-maze"), "fast-maze")
+    assert build_config(_args(), make_scenario("room_swap")) == (preset("fast"), "fast")
+    assert build_config(_args(preset="fast"), maze) == (preset("fast"), "fast")
+    # Without a scenario (tsymp demo) the default stays "fast".
     assert build_config(_args())[1] == "fast"
     path = tmp_path / "c.json"
     path.write_text(json.dumps({"eps0": 1e-3}))
-    config, name = build_config(_args(config=str(path)), "maze")
+    config, name = build_config(_args(config=str(path)), maze)
     assert name is None and config == preset("fast").replace(eps0=1e-3)
     # A file naming its own preset is not labelled with another one.
     path.write_text(json.dumps({"preset": "fast-large", "eps0": 1e-3}))
-    config, name = build_config(_args(config=str(path)), "maze")
+    config, name = build_config(_args(config=str(path)), maze)
     assert name is None and config == preset("fast-large").replace(eps0=1e-3)
 
 
