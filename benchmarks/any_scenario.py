@@ -268,18 +268,26 @@ def load_corpus(path: str = CORPUS) -> list[tuple[dict[str, Any], Any]]:
 
 def run_one(method: str, scenario: Any, time_limit: float) -> dict[str, Any]:
     """Plans `scenario` with `method` in this process; its verified row."""
+    from planners.auto import InfeasibleScenarioError
     from planners.registry import make_planner  # the planners load only to plan
     from planners.validation.verify import verify_plan
     from tsymp_env.metrics import trajectory_metrics
 
-    options = {"time_limit": time_limit} if method == "ipopt" else {}
+    options = {"time_limit": time_limit} if method in ("ipopt", "auto") else {}
     started = time.perf_counter()
-    plan, _ = make_planner(method, **options).plan(scenario)
+    try:
+        plan, _ = make_planner(method, **options).plan(scenario)
+    except InfeasibleScenarioError as err:  # auto's proof before training
+        return {"method": method, "scenario": scenario.name, "feasible": False,
+                "proven_infeasible": True, "runtime_s": time.perf_counter() - started,
+                "attempts": 0, "failures": str(err), "status": "proven infeasible"}
     wall = time.perf_counter() - started
     report = verify_plan(plan, scenario)
     scores = trajectory_metrics(scenario, plan.times, plan.positions, plan.velocities)
-    attempts = plan.meta.metrics.get("attempts")  # the escalation ladder's, where it ran
-    return {"method": method, "scenario": scenario.name, "feasible": report.feasible,
+    attempts = plan.meta.metric("attempts")  # the escalation ladder's, where it ran
+    feasible = plan.meta.metric("feasible")  # the pipeline's own verdict (flight included)
+    return {"method": method, "scenario": scenario.name,
+            "feasible": report.feasible if feasible is None else bool(feasible),
             "cost_true": scores["cost_true"], "cost": scores["cost"], "runtime_s": wall,
             "attempts": len(attempts) if isinstance(attempts, list) else 1,
             "converged": plan.meta.metric("converged"), "failures": report.message(3),
@@ -364,6 +372,9 @@ def main(argv: list[str] | None = None) -> None:
         with open(args.out, encoding="utf-8") as f:
             print(format_table(json.load(f)["rows"]))
         return
+    from tsymp_env.atomic_io import write_json
+
+    os.makedirs(os.path.dirname(args.out), exist_ok=True)
     corpus = load_corpus(args.corpus)
     wanted = None if args.scenarios is None else args.scenarios.split(",")
     rows = []
@@ -376,10 +387,10 @@ def main(argv: list[str] | None = None) -> None:
                        expect_infeasible=entry["expect_infeasible"])
             rows.append(row)
             print(format_table([row]).splitlines()[-1], flush=True)
-    os.makedirs(os.path.dirname(args.out), exist_ok=True)
-    with open(args.out, "w", encoding="utf-8") as f:
-        json.dump({"corpus": os.path.relpath(args.corpus, ROOT), "methods": args.methods,
-                   "time_limit_s": args.time_limit, "rows": rows}, f, indent=1)
+            # Written after every row: an interrupted run keeps what it measured.
+            write_json(args.out, {"corpus": os.path.relpath(args.corpus, ROOT),
+                                  "methods": args.methods, "time_limit_s": args.time_limit,
+                                  "rows": rows}, indent=1)
     print(format_table(rows))
 
 
