@@ -29,7 +29,7 @@ $(VENV)/.installed-docs: $(BIN)/python pyproject.toml
 	touch $@
 
 docs: $(VENV)/.installed-docs
-	$(BIN)/mkdocs build --site-dir site
+	$(BIN)/mkdocs build --strict --site-dir site
 
 lint: $(STAMP)
 	$(BIN)/ruff check tsymp_env planners tests benchmarks examples

@@ -50,9 +50,12 @@ class ScenarioFeatures:
         dim: 2 or 3.
         n_agents: Number of drones.
         has_room: Whether there are walls.
-        n_circles, n_segments, n_boxes: Obstacles of each type.
-        blocked_by_circles, blocked_by_segments, blocked_by_boxes: Drones whose straight
-            start-goal line passes through an obstacle of that type.
+        n_circles: Number of circles (spheres in 3-D).
+        n_segments: Number of wall segments.
+        n_boxes: Number of boxes.
+        blocked_by_circles: Drones whose straight start-goal line passes through a circle.
+        blocked_by_segments: Drones whose straight line passes through a wall segment.
+        blocked_by_boxes: Drones whose straight line passes through a box.
         blocked_by_walls: Drones whose straight line leaves the room.
         line_conflicts: Pairs of drones whose straight lines collide.
         drag: Drag coefficient k.

@@ -16,7 +16,10 @@ def hermite_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray
     """Cubic Hermite paths through the boundary states.
 
     Args:
-        w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
+        w0: Start positions, shape (M, dim).
+        wT: Goal positions, shape (M, dim).
+        v0: Start velocities, shape (M, dim).
+        vT: Goal velocities, shape (M, dim).
         horizon: T.
         tau: Normalised times t / T in [0, 1], shape (K,).
         derivatives: Highest time derivative returned, 1 to 3.
@@ -66,7 +69,10 @@ def bump_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     The bump and its derivative vanish at both ends, so the boundary states hold.
 
     Args:
-        w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
+        w0: Start positions, shape (M, dim).
+        wT: Goal positions, shape (M, dim).
+        v0: Start velocities, shape (M, dim).
+        vT: Goal velocities, shape (M, dim).
         horizon: T.
         tau: Normalised times t / T in [0, 1], shape (K,).
         offsets: Each drone's offset at mid-flight, shape (M, dim).

@@ -41,7 +41,10 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     the cost.
 
     Args:
-        w0, wT, v0, vT: Start/goal positions and velocities, each shape (M, dim).
+        w0: Start positions, shape (M, dim).
+        wT: Goal positions, shape (M, dim).
+        v0: Start velocities, shape (M, dim).
+        vT: Goal velocities, shape (M, dim).
         horizon: T.
         geometry: Obstacles and walls (:class:`tsymp_env.geometry.Geometry`).
         radius: Drone radius C_d.

@@ -45,7 +45,8 @@ class ReplanningPolicy(_PolicyBase):
         min_remaining_steps: No re-plan with fewer steps left than this.
         min_plan_clearance: Reject a re-plan whose least planned clearance (against the
             true radius) is below this; None accepts every re-plan.
-        dt, n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
+        dt: As for `PlanTrackingPolicy` when no `env` is given.
+        n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
         **tracking: LQR weights of `PlanTrackingPolicy` (q_position, q_velocity, r,
             terminal_scale).
     """

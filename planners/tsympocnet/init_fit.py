@@ -136,7 +136,8 @@ def path_costates(problem: ControlProblem, times: np.ndarray, w: np.ndarray,
     Args:
         problem: The (second-order) control problem.
         times: Times, shape (N,).
-        w, v: Positions and velocities, each shape (N, M, dim).
+        w: Positions, shape (N, M, dim).
+        v: Velocities, shape (N, M, dim).
 
     Returns:
         Costates, shape (N, n), in the state layout.
