@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.metadata
-import json
 import os
 import platform
 import sys
@@ -146,9 +145,9 @@ def main(argv: list[str] | None = None) -> int:
             "mpe2": _version("mpe2"),
             "time": time.strftime("%Y-%m-%d %H:%M:%S")}
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"meta": meta, "results": rows}, indent=1), encoding="utf-8")
-    os.replace(tmp, args.out)
+    from tsymp_env.atomic_io import write_json
+
+    write_json(args.out, {"meta": meta, "results": rows})
     print(f"wrote {args.out}")
     return 0
 

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from planners.registry import PLANNERS
+from tsymp_env.atomic_io import write_json
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
@@ -168,11 +169,8 @@ def _load(path: str) -> list[dict[str, Any]]:
 
 def _save(path: str, rows: list[dict[str, Any]]) -> None:
     os.makedirs(os.path.dirname(path), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump({"benchmark": "scale", "machine": f"{os.cpu_count()} CPU cores",
-                   "runs": rows}, f, indent=1)
-    os.replace(tmp, path)
+    write_json(path, {"benchmark": "scale", "machine": f"{os.cpu_count()} CPU cores",
+                      "runs": rows})
 
 
 def _csv(text: str, allowed: tuple[str, ...] | None, key: str) -> list[str]:

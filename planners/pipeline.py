@@ -29,6 +29,7 @@ from planners.tsympocnet.presets import preset as get_preset
 from planners.tsympocnet.trainer import TrainResult, train
 from planners.verdict import Verdict, judge_plan
 from tsymp_env.builtins import make_scenario
+from tsymp_env.checks import check_choice
 from tsymp_env.metrics import trajectory_metrics
 from tsymp_env.scenario import Scenario
 
@@ -153,8 +154,7 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
         ValueError: On an unknown method or preset, bad `seed`/`n_times`/`margin`.
         planners.tsympocnet.trainer.TrainingDivergedError: If training produced NaNs.
     """
-    if method not in METHODS:
-        raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
+    check_choice("method", method, sorted(METHODS))
     # One place checks the options: the registry's options type of this method.
     TSympOCNetOptions(config=config, preset=preset, seed=seed, margin=margin, n_times=n_times,
                       progress=progress, checkpoint_dir=checkpoint_dir, resume=resume, fly=fly)
@@ -200,8 +200,7 @@ class TSympOCNetPlanner:
 
     def __init__(self, config: TSympOCNetConfig | None = None, *, method: str = "tsympocnet",
                  **options: Any):
-        if method not in METHODS:
-            raise ValueError(f"`method` must be one of {sorted(METHODS)}, got {method!r}")
+        check_choice("method", method, sorted(METHODS))
         self.method = method
         self.options: TSympOCNetOptions = make_options(
             TSympOCNetOptions, {"config": config, **options}, planner=method)

@@ -23,6 +23,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from tsymp_env.atomic_io import write_npz
 from tsymp_env.scenario import Scenario
 
 __all__ = ["METRIC_KEYS", "PLAN_FORMAT", "PLAN_SCHEMA_VERSION", "Plan", "PlanMeta", "load_plan",
@@ -250,11 +251,8 @@ def validate_plan(plan: Plan, source: str = "plan") -> Plan:
 def save_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
     """Validates `plan` and writes it to `path` (``.npz``, atomically, no pickle)."""
     plan = validate_plan(plan, os.fspath(path))
-    path = os.fspath(path)
-    tmp = path + ".tmp.npz"
-    np.savez(tmp, allow_pickle=False, meta=np.array(json.dumps(plan.meta.to_dict())),
-             **{k: getattr(plan, k) for k in _ARRAYS})
-    os.replace(tmp, path)
+    write_npz(path, meta=np.array(json.dumps(plan.meta.to_dict())),
+              **{k: getattr(plan, k) for k in _ARRAYS})
 
 
 def load_plan(path: str | os.PathLike[str]) -> Plan:

@@ -42,7 +42,7 @@ from planners.plan import Plan
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.loss import tsympocnet_model
 from planners.tsympocnet.presets import preset as get_preset
-from tsymp_env.checks import check_bool
+from tsymp_env.checks import check_bool, check_int
 from tsymp_env.scenario import Scenario
 
 __all__ = ["PLANNERS", "Planner", "PlannerSpec", "TSympOCNetOptions", "make_options",
@@ -94,15 +94,11 @@ class TSympOCNetOptions:
                             f"{type(self.config).__name__}")
         if self.preset is not None:
             get_preset(self.preset)  # raises on an unknown name
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) \
-                or self.seed < 0:
-            raise ValueError(f"`seed` must be an int >= 0, got {self.seed!r}")
+        check_int("seed", self.seed, minimum=0)
         if isinstance(self.margin, bool) or not isinstance(self.margin, (int, float, np.number)) \
                 or not (math.isfinite(self.margin) and self.margin >= 0):
             raise ValueError(f"`margin` must be >= 0 and finite, got {self.margin!r}")
-        if isinstance(self.n_times, bool) or not isinstance(self.n_times, (int, np.integer)) \
-                or self.n_times < 3:
-            raise ValueError(f"`n_times` must be an int >= 3, got {self.n_times!r}")
+        check_int("n_times", self.n_times, minimum=3)
         if self.resume and not self.checkpoint_dir:
             raise ValueError("`resume=True` needs a `checkpoint_dir`")
         check_bool("fly", self.fly)

@@ -30,7 +30,6 @@ last few centimetres to the goal matter against the running cost).
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from dataclasses import asdict, dataclass
@@ -41,12 +40,17 @@ from planners.rl.curve import plot_training_curve
 from planners.rl.policy import RUN_FORMAT, SB3Policy, load_policy
 from tsymp_env.atomic_io import write_json
 from tsymp_env.builtins import make_scenario
+from tsymp_env.checks import check_choice, check_float, check_int
+from tsymp_env.options import EnvOptions
 from tsymp_env.scenario import Scenario, save_scenario
 
 __all__ = ["ALGOS", "MODES", "RLConfig", "SB3Policy", "StepProgress", "load_policy", "train_rl"]
 
 ALGOS = ("ppo", "sac")
 MODES = ("shared", "central")
+#: The `RLConfig` fields that are environment settings (`tsymp_env.options.EnvOptions`).
+_ENV_KEYS = ("control_weight", "collision_penalty", "terminal_position_weight",
+             "terminal_velocity_weight", "action_noise", "start_jitter")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,20 +106,15 @@ class RLConfig:
     def __post_init__(self) -> None:
         for key in ("train_steps_per_horizon", "ppo_n_steps", "ppo_batch_size", "ppo_epochs",
                     "sac_buffer_size", "sac_batch_size"):
-            value = getattr(self, key)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"`{key}` must be an int >= 1, got {value!r}")
+            check_int(key, getattr(self, key), minimum=1)
         if self.n_copies is not None and (not isinstance(self.n_copies, int)
                                           or self.n_copies < 1):
             raise ValueError(f"`n_copies` must be None or an int >= 1, got {self.n_copies!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma!r}")
-        for key in ("learning_rate", "control_weight", "collision_penalty",
-                    "terminal_position_weight", "terminal_velocity_weight", "action_noise",
-                    "start_jitter", "sac_learning_starts"):
-            value = getattr(self, key)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"`{key}` must be a finite number >= 0, got {value!r}")
+        for key in ("learning_rate", "sac_learning_starts"):
+            check_float(key, getattr(self, key), minimum=0)
+        EnvOptions(**{key: getattr(self, key) for key in _ENV_KEYS})  # the env's own checks
         object.__setattr__(self, "net_arch", tuple(int(w) for w in self.net_arch))
 
     def copies(self, algo: str) -> int:
@@ -125,17 +124,7 @@ class RLConfig:
     def env_kwargs(self, scenario: Scenario) -> dict[str, Any]:
         """``DroneSwarmEnv`` keyword arguments of training (the reward settings)."""
         return {"dt": scenario.horizon / self.train_steps_per_horizon,
-                "control_weight": self.control_weight,
-                "collision_penalty": self.collision_penalty,
-                "terminal_position_weight": self.terminal_position_weight,
-                "terminal_velocity_weight": self.terminal_velocity_weight,
-                "action_noise": self.action_noise, "start_jitter": self.start_jitter}
-
-
-def _check_choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
-    if value not in allowed:
-        raise ValueError(f"`{name}` must be one of {list(allowed)}, got {value!r}")
-    return value
+                **{key: getattr(self, key) for key in _ENV_KEYS}}
 
 
 def _make_vec_env(scenario: Scenario, algo: str, mode: str, config: RLConfig) -> Any:
@@ -223,12 +212,10 @@ def _versions() -> dict[str, str]:
 
 def _check_arguments(algo: str, mode: str, timesteps: int, seed: int,
                      time_budget_s: float | None) -> None:
-    _check_choice(algo, "algo", ALGOS)
-    _check_choice(mode, "mode", MODES)
-    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
-        raise ValueError(f"`timesteps` must be an int >= 1, got {timesteps!r}")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"`seed` must be an int >= 0, got {seed!r}")
+    check_choice("algo", algo, ALGOS)
+    check_choice("mode", mode, MODES)
+    check_int("timesteps", timesteps, minimum=1)
+    check_int("seed", seed, minimum=0)
     if time_budget_s is not None and not time_budget_s > 0:
         raise ValueError(f"`time_budget_s` must be None or > 0, got {time_budget_s!r}")
 

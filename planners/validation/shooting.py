@@ -43,6 +43,7 @@ from planners.plan import Plan, validate_plan
 from planners.problem import ControlProblem
 from planners.validation.flows import _Flow
 from planners.validation.newton import damped_newton
+from tsymp_env.checks import check_choice, check_float, check_int
 
 __all__ = [
     "ShootingReport",
@@ -155,31 +156,22 @@ def plan_penalty_parameters(plan: Plan, eps: float | None = None,
             raise ValueError(f"`{name}` was not given and the plan lacks it: its meta "
                              f"(planner {plan.meta.planner!r}) records no final penalty "
                              f"`meta.{name}`; pass {name}=<final penalty value>")
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
-            raise TypeError(f"`{name}` must be a number, got {value!r}")
-        if not (math.isfinite(float(value)) and float(value) > 0):
-            raise ValueError(f"`{name}` must be a finite number > 0, got {value!r}")
-        values.append(float(value))
+        values.append(check_float(name, value, minimum=0, exclusive=True))
     return values[0], values[1]
 
 
 def _check_options(method: str, rtol: float, atol: float, tol: float,
                    max_iterations: int, segments: int) -> None:
-    if method not in _METHODS:
-        raise ValueError(f"`method` must be one of {list(_METHODS)}, got {method!r}")
+    check_choice("method", method, _METHODS)
     for name, value in (("rtol", rtol), ("atol", atol), ("tol", tol)):
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:
-            raise ValueError(f"`{name}` must be a number > 0, got {value!r}")
+        check_float(name, value, minimum=0, exclusive=True, finite=False)
     for name, value, low in (("max_iterations", max_iterations, 0), ("segments", segments, 1)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"`{name}` must be an int >= {low}, got {value!r}")
+        check_int(name, value, minimum=low)
 
 
 def _check_penalty(eps: Any, l: Any) -> None:
     for name, value in (("eps", eps), ("l", l)):
-        if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)) \
-                or not (math.isfinite(value) and value > 0):
-            raise ValueError(f"`{name}` must be a finite number > 0, got {value!r}")
+        check_float(name, value, minimum=0, exclusive=True)
 
 
 def solve_shooting(problem: ControlProblem, p0: Any, *, eps: float, l: float,
