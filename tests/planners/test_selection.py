@@ -21,9 +21,9 @@ def test_builtins_and_renamed_copies_get_the_published_default(name, options):
     scenario = make_scenario(name, **options)
     # The reference: the presets the built-ins were measured with (docs/planner.md).
     expected = {"maze": "fast-maze", "swarm3d": "fast-swarm3d",
-                "four_agents": "fast-four_agents"}.get(name, "fast")
-    if scenario.n_agents >= 64:
-        expected = "fast-large"
+                "four_agents": "fast-four_agents"}.get(name)
+    if expected is None:
+        expected = "fast-large" if scenario.n_agents >= 64 else "fast"
     preset, reason = choose_preset(scenario)
     assert preset == expected and preset in PRESETS and reason
     renamed = scenario.replace(name="warehouse")
