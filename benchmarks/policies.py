@@ -142,7 +142,8 @@ def main(argv: list[str] | None = None) -> int:
     conditions = {"none": {}, "noise+wind": {"action_noise": args.action_noise,
                                               "wind": tuple(args.wind)}}
     rows, results = [], {"machine": platform.platform(), "python": sys.version.split()[0],
-                         "command": " ".join(sys.argv), "settings": vars(args),
+                         "command": " ".join(sys.argv),
+                         "settings": {**vars(args), "results": os.path.relpath(args.results)},
                          "scenarios": {}}
     for name in args.scenarios:
         scenario = SCENARIOS[name]()

@@ -133,12 +133,12 @@ def run(args: argparse.Namespace) -> int:
 
         policy = load_policy(args.model)
         scenario, args.view, args.policy = policy.scenario, "gym", f"{policy.algo}-{policy.mode}"
-        source = {"model": os.path.abspath(args.model)}
+        source = {"model": os.path.relpath(args.model)}
     else:
         args.plan = _plan_path(args.plan)
         plan = load_plan(args.plan)
         scenario = plan.scenario
-        source = {"plan": os.path.abspath(args.plan), "plan_margin": plan.margin}
+        source = {"plan": os.path.relpath(args.plan), "plan_margin": plan.margin}
     config = EvaluationConfig(episodes=args.episodes, seed=args.seed,
                               action_noise=args.action_noise, wind=args.wind,
                               start_jitter=args.start_jitter, goal_tolerance=args.goal_tolerance,

@@ -43,7 +43,7 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
     if plan.margin > 0:
         name += f" (margin {1e3 * plan.margin:g} mm)"
     compute = float(plan.meta.metric("runtime_s", float("nan")))
-    source = {"plan": os.path.abspath(file), "seed": plan.meta.seed,
+    source = {"plan": os.path.relpath(file), "seed": plan.meta.seed,
               "margin": plan.margin}
     out = [] if spec is not None and not spec.replayable else [
         (f"{name} replay", PlanReplayPolicy(plan), compute, source)]
@@ -94,7 +94,7 @@ def compare_methods(scenario: Scenario, *, plans: list[str] = (), models: list[s
         policy = load_policy(path)
         report = evaluate_policy(policy, scenario, replace(config, view="gym"))
         run = policy.run
-        source = {"model": os.path.abspath(path), "seed": run["seed"],
+        source = {"model": os.path.relpath(path), "seed": run["seed"],
                   "segment_seeds": [s["seed"] for s in run["segments"]],
                   "timesteps": run["total_timesteps"]}
         rows.append(_row(f"{policy.algo.upper()} ({policy.mode})", report,
