@@ -189,6 +189,10 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
     - ``collision_penalty``: penalty per step in collision (default 1.0).
     - ``terminal_position_weight``: weight of |w - g|^2 at the last step (default 10.0).
     - ``terminal_velocity_weight``: weight of |v - v_g|^2 at the last step (default 1.0).
+    - ``options``: all of the settings above at once, an
+      [`EnvOptions`][tsymp_env.options.EnvOptions] (keyword arguments given beside it
+      override its fields). Every setting is declared and validated there, once; the
+      environment reads them back as ``env.options``.
 
     ## Version History
 
