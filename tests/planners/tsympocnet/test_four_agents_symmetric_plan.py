@@ -55,6 +55,7 @@ def test_roundabout_guess_is_symmetric_rotating_and_the_straight_lines_are_not()
     assert straight.symmetry_error < 1e-12 and not straight.same_turning_sense
 
 
+@pytest.mark.slow  # about 40 s: a real training run
 @pytest.mark.usefixtures("jax_compile_cache")
 def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
     from planners.pipeline import plan_scenario
