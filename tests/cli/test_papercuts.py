@@ -74,7 +74,7 @@ def test_extras_table_is_pyprojects():
                          [(extra, module) for extra, pairs in EXTRAS.items()
                           for _, module in pairs])
 def test_require_extra_names_the_extra_and_the_command(monkeypatch, extra, module):
-    _hide(monkeypatch, module)
+    _only_missing(monkeypatch, module)  # the rest of the extra present, installed or not
     with pytest.raises(MissingExtraError) as info:
         require_extra(extra)
     assert str(info.value) == (f"needs the {extra!r} extra ({module} is not installed): "
