@@ -290,7 +290,9 @@ def run_one(method: str, scenario: Any, time_limit: float) -> dict[str, Any]:
             "feasible": report.feasible if feasible is None else bool(feasible),
             "cost_true": scores["cost_true"], "cost": scores["cost"], "runtime_s": wall,
             "attempts": len(attempts) if isinstance(attempts, list) else 1,
-            "converged": plan.meta.metric("converged"), "failures": report.message(3),
+            "converged": plan.meta.metric("converged"),
+            "failures": (plan.meta.metric("verification") or {}).get("verdict",
+                                                                     report.message(3)),
             "status": "done"}
 
 

@@ -48,6 +48,9 @@ __all__ = ["DEFAULT_MARGIN", "EXIT_INFEASIBLE", "EXIT_UNSOLVABLE", "Attempt", "A
 #: Safety margin (m) added to the drones' radius by default: plans at zero clearance do
 #: not survive the environment's discretisation.
 DEFAULT_MARGIN = 0.002
+#: Share of :attr:`AutoOptions.time_limit` after which no network attempt starts (the rest
+#: is the IPOPT polish's).
+NETWORK_SHARE = 0.75
 #: Exit code of ``tsymp plan`` when no attempt gave a verified plan (the best is written).
 EXIT_INFEASIBLE = 3
 #: Exit code of ``tsymp plan`` when the scenario is proven infeasible before training.
@@ -75,8 +78,9 @@ class AutoOptions:
         seed: PRNG seed of every network attempt.
         margin: Safety margin >= 0 added to the drones' radius in the first attempts
             (verification is always against the true radius).
-        time_limit: Seconds > 0 for all attempts together: no attempt starts after it, and
-            the IPOPT polish gets what is left.
+        time_limit: Seconds > 0 for all attempts together: no network attempt starts after
+            :data:`NETWORK_SHARE` of it (with `ipopt`), none at all after it, and the IPOPT
+            polish gets what is left.
         preset: Start from this named preset instead of the one chosen from the scenario.
         config: Start from this config instead (overrides `preset`).
         steps_scale: Multiply every network attempt's steps by this (quick runs), or None.
@@ -168,8 +172,11 @@ class AutoResult(NamedTuple):
 
 
 def _other_guesses(config: TSympOCNetConfig, scenario: Scenario) -> list[str]:
-    """The initial guesses not yet tried, most promising first for the scenario."""
-    order = ["routes", "slots", "roundabout"] if scenario.dim == 2 else ["slots", "roundabout"]
+    """The initial guesses not yet tried, most promising first for the scenario.
+
+    Grid routes need a room (the grid spans it), in 2-D and 3-D alike.
+    """
+    order = (["routes"] if scenario.room is not None else []) + ["slots", "roundabout"]
     return [g for g in order if g in INITIAL_GUESSES and g != config.initial_guess]
 
 
@@ -282,8 +289,11 @@ def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
                   "tsympocnet", name, config, float(options.margin))
     for rung in _ladder(first, scenario, best, options):
         elapsed = time.perf_counter() - start
-        if attempts and elapsed >= options.time_limit:
-            record(rung, 0.0, False, None, f"skipped: time limit {options.time_limit:g} s reached")
+        # The network rungs leave a quarter of the budget to the IPOPT polish.
+        budget = options.time_limit * (NETWORK_SHARE if options.ipopt and rung.method != "ipopt"
+                                       else 1.0)
+        if attempts and elapsed >= budget:
+            record(rung, 0.0, False, None, f"skipped: time limit {budget:g} s reached")
             continue
         t0 = time.perf_counter()
         warm = None

@@ -114,6 +114,23 @@ def test_the_time_limit_skips_the_remaining_rungs(straight_lines):
     assert len(result.attempts) == 6
 
 
+def test_the_network_rungs_leave_the_last_quarter_to_the_ipopt_polish(monkeypatch):
+    clock = iter(range(1000))  # every reading of the clock is 1 s later
+
+    def fake(scenario, *, config, fly, **kwargs):
+        return _judged(cubic_plan(scenario, 401), scenario, fly)
+
+    monkeypatch.setattr(auto, "plan_scenario", fake)
+    monkeypatch.setattr(auto.time, "perf_counter", lambda: float(next(clock)))
+    ran = []
+    monkeypatch.setattr(auto, "_run_rung", lambda rung, *a: ran.append(rung.method) or
+                        fake(_one_obstacle(), config=rung.config or preset("fast"), fly=False))
+    result = plan_auto(_one_obstacle(), AutoOptions(time_limit=20.0, fly=False))
+    skipped = [a for a in result.attempts if a.verdict.startswith("skipped")]
+    assert ran[-1] == "ipopt" and "ipopt" not in [a.method for a in skipped]
+    assert skipped and all("15 s" in a.verdict for a in skipped)  # 3/4 of the 20 s
+
+
 def test_without_the_ladder_the_first_verdict_is_final(straight_lines):
     result = plan_auto(_one_obstacle(), AutoOptions(ladder=False))
     assert len(result.attempts) == 1 and not result.feasible
@@ -132,12 +149,15 @@ def test_a_rung_that_raises_is_recorded_and_the_ladder_goes_on(monkeypatch):
     assert result.attempts[1].rung == "initial guess routes" and result.attempts[1].feasible
 
 
-def test_the_rungs_of_a_3d_scenario_skip_the_2d_grid_routes(straight_lines):
+@pytest.mark.parametrize("room", [[[-0.6, 0.6]] * 3, None])
+def test_grid_routes_are_a_rung_only_with_a_room(straight_lines, room):
     s = Scenario(name="cube", dim=3, horizon=10.0, drag=0.0, radius=0.05,
-                 room=[[-0.6, 0.6]] * 3, starts=[[-0.5, 0.0, 0.0]], goals=[[0.5, 0.0, 0.0]],
+                 room=room, starts=[[-0.5, 0.0, 0.0]], goals=[[0.5, 0.0, 0.0]],
                  obstacles=[Box(low=[-0.1, -0.1, -0.1], high=[0.1, 0.13, 0.1])])
     result = plan_auto(s, AutoOptions(ipopt=False))
-    assert "initial guess routes" not in [a.rung for a in result.attempts]
+    rungs = [a.rung for a in result.attempts]
+    assert ("initial guess routes" in rungs) == (room is not None)
+    assert rungs[0] == "chosen preset" and result.attempts[0].preset == "fast-swarm3d"
     assert not result.feasible
 
 
