@@ -311,7 +311,8 @@ def run_isolated(method: str, index: int, time_limit: float, slack: float,
             return {"method": method, "feasible": False, "runtime_s": time.perf_counter()
                     - started, "status": f"killed after {time_limit + slack:.0f} s"}
         if proc.returncode != 0 or not os.path.exists(out):
-            tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
+            text = (proc.stderr or proc.stdout).replace(ROOT + os.sep, "")  # no machine paths
+            tail = text.strip().splitlines()[-3:]
             return {"method": method, "feasible": False, "runtime_s": time.perf_counter()
                     - started, "status": "error: " + " | ".join(tail)}
         with open(out, encoding="utf-8") as f:
