@@ -174,9 +174,12 @@ class AutoResult(NamedTuple):
 def _other_guesses(config: TSympOCNetConfig, scenario: Scenario) -> list[str]:
     """The initial guesses not yet tried, most promising first for the scenario.
 
-    Grid routes need a room (the grid spans it), in 2-D and 3-D alike.
+    Grid routes need a room (the grid spans it) and stay 2-D: the TSympOCNet route guess's
+    cell size (1 cm) in a 3-D room is millions of cells, which ran out of memory on the
+    corpus's 3-D window.
     """
-    order = (["routes"] if scenario.room is not None else []) + ["slots", "roundabout"]
+    order = (["routes"] if scenario.room is not None and scenario.dim == 2 else []) + [
+        "slots", "roundabout"]
     return [g for g in order if g in INITIAL_GUESSES and g != config.initial_guess]
 
 

@@ -150,13 +150,13 @@ def test_a_rung_that_raises_is_recorded_and_the_ladder_goes_on(monkeypatch):
 
 
 @pytest.mark.parametrize("room", [[[-0.6, 0.6]] * 3, None])
-def test_grid_routes_are_a_rung_only_with_a_room(straight_lines, room):
+def test_grid_routes_are_a_rung_only_in_a_2d_room(straight_lines, room):
     s = Scenario(name="cube", dim=3, horizon=10.0, drag=0.0, radius=0.05,
                  room=room, starts=[[-0.5, 0.0, 0.0]], goals=[[0.5, 0.0, 0.0]],
                  obstacles=[Box(low=[-0.1, -0.1, -0.1], high=[0.1, 0.13, 0.1])])
     result = plan_auto(s, AutoOptions(ipopt=False))
     rungs = [a.rung for a in result.attempts]
-    assert ("initial guess routes" in rungs) == (room is not None)
+    assert "initial guess routes" not in rungs
     assert rungs[0] == "chosen preset" and result.attempts[0].preset == "fast-swarm3d"
     assert not result.feasible
 
