@@ -12,8 +12,8 @@
 3. **Every plan is verified** (:func:`planners.validation.verify.verify_plan`: clearances
    against the true radius on the full grid, refined where a crossing could hide between
    samples, boundary conditions, the controls re-integrated open loop) **and flown**
-   (:func:`fly_plan`: replayed in :class:`tsymp_env.env.DroneSwarmEnv` at its default step,
-   no collision, every drone within the evaluation's goal tolerance at T).
+   (:func:`planners.verdict.fly_plan`: replayed in :class:`tsymp_env.env.DroneSwarmEnv` at
+   its default step, no collision, every drone within the evaluation's goal tolerance at T).
 4. **An escalation ladder** while that fails, stopping at the first plan that passes:
    the other initial guesses, a larger margin, more steps, and an IPOPT polish
    warm-started from the least infeasible plan so far (extra ``ipopt``; skipped without
@@ -38,12 +38,12 @@ from planners.selection import Infeasibility, choose_preset, prove_infeasible
 from planners.tsympocnet.config import INITIAL_GUESSES, TSympOCNetConfig
 from planners.tsympocnet.presets import preset as get_preset
 from planners.validation.verify import VerificationReport
-from planners.verdict import fly_plan, judge_plan
+from planners.verdict import Verdict, judge_plan
 from tsymp_env.checks import check_bool, check_float, check_int
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DEFAULT_MARGIN", "EXIT_INFEASIBLE", "EXIT_UNSOLVABLE", "Attempt", "AutoOptions",
-           "AutoPlanner", "AutoResult", "InfeasibleScenarioError", "fly_plan", "plan_auto"]
+           "AutoPlanner", "AutoResult", "InfeasibleScenarioError", "plan_auto"]
 
 #: Safety margin (m) added to the drones' radius by default: plans at zero clearance do
 #: not survive the environment's discretisation.
@@ -154,21 +154,32 @@ class AutoResult(NamedTuple):
             ``meta.metrics`` holds ``feasible``, ``attempts``, ``verification``, ``flight``.
         params: Network parameters of that plan (None for an IPOPT plan).
         history: Its training history.
-        feasible: Whether `plan` passed verification (and the flight).
         attempts: Every attempt in order.
-        report: The verification of `plan`.
-        flight: The flight check of `plan` (None with ``fly=False``).
+        verdict: The verdict on `plan` (its verification and flight).
         reason: Why the first preset was chosen.
     """
 
     plan: Plan
     params: Any
     history: list[dict[str, Any]]
-    feasible: bool
     attempts: tuple[Attempt, ...]
-    report: VerificationReport
-    flight: dict[str, Any] | None
+    verdict: Verdict
     reason: str
+
+    @property
+    def feasible(self) -> bool:
+        """Whether `plan` passed verification (and the flight)."""
+        return self.verdict.feasible
+
+    @property
+    def report(self) -> VerificationReport:
+        """The verification of `plan`."""
+        return self.verdict.report
+
+    @property
+    def flight(self) -> dict[str, Any] | None:
+        """The flight check of `plan` (None with ``fly=False``)."""
+        return self.verdict.flight
 
 
 def _other_guesses(config: TSympOCNetConfig, scenario: Scenario) -> list[str]:
@@ -231,8 +242,14 @@ def _finish(result: PlanResult, attempts: list[Attempt], reason: str) -> AutoRes
     metrics = {**verdict.plan.meta.metrics, "attempts": [a._asdict() for a in attempts]}
     plan = verdict.plan._replace(meta=verdict.plan.meta.replace(metrics=metrics))
     return AutoResult(plan=plan, params=result.params, history=result.history,
-                      feasible=verdict.feasible, attempts=tuple(attempts),
-                      report=verdict.report, flight=verdict.flight, reason=reason)
+                      attempts=tuple(attempts), verdict=verdict, reason=reason)
+
+
+def _least_infeasible(outcomes: list[tuple[_Rung, PlanResult]], *, networks_only: bool = False
+                      ) -> tuple[_Rung, PlanResult] | None:
+    """The attempt whose verdict scores best (the earliest among equals), or None."""
+    pool = [o for o in outcomes if not (networks_only and o[0].method == "ipopt")]
+    return max(pool, key=lambda o: o[1].verdict.score(), default=None)
 
 
 def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
@@ -275,9 +292,8 @@ def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
     outcomes: list[tuple[_Rung, PlanResult]] = []
 
     def best() -> _Rung | None:
-        ranked = [(r.verdict.score(), -i, rung) for i, (rung, r) in enumerate(outcomes)
-                  if rung.method != "ipopt"]
-        return max(ranked, key=lambda x: x[:2])[2] if ranked else None
+        found = _least_infeasible(outcomes, networks_only=True)
+        return None if found is None else found[0]
 
     def record(rung: _Rung, runtime: float, feasible: bool, cost: float | None,
                verdict: str) -> None:
@@ -301,7 +317,7 @@ def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
         t0 = time.perf_counter()
         warm = None
         if rung.method == "ipopt" and outcomes:
-            warm = max((r for _, r in outcomes), key=lambda r: r.verdict.score()).plan
+            warm = _least_infeasible(outcomes)[1].plan
         try:
             result = _run_rung(rung, scenario, options, warm, options.time_limit - elapsed)
         except (ValueError, RuntimeError, ImportError) as err:
@@ -317,8 +333,7 @@ def plan_auto(scenario: Scenario, options: AutoOptions | None = None,
     if not outcomes:
         raise RuntimeError("no attempt produced a plan: "
                            + "; ".join(f"{a.rung}: {a.verdict}" for a in attempts))
-    return _finish(max((r for _, r in outcomes), key=lambda r: r.verdict.score()), attempts,
-                   reason)
+    return _finish(_least_infeasible(outcomes)[1], attempts, reason)
 
 
 class AutoPlanner:

@@ -33,8 +33,6 @@ __all__ = ["GOAL_TOLERANCE", "Verdict", "fly_plan", "judge_plan"]
 #: Success radius (m) of the flight, as :class:`planners.evaluation.EvaluationConfig`'s.
 GOAL_TOLERANCE = 0.02
 
-_CLEARANCES = ("pair", "obstacle", "wall")
-
 
 def fly_plan(plan: Plan, scenario: Scenario | None = None,
              goal_tolerance: float = GOAL_TOLERANCE) -> dict[str, Any]:
@@ -84,7 +82,7 @@ class Verdict(NamedTuple):
         """Larger is better: the most negative signed failure, 0 when feasible."""
         worst = 0.0
         for check in self.failures:
-            worst = min(worst, check.value if check.kind in _CLEARANCES else -check.value)
+            worst = min(worst, check.slack)
         if self.flight is not None and not self.flight["success"]:
             worst = min(worst, -float(self.flight["terminal_error"]),
                         -1e-3 * self.flight["collision_steps"])

@@ -101,6 +101,11 @@ class ConstraintCheck(NamedTuple):
     obstacle_type: str | None
     passed: bool
 
+    @property
+    def slack(self) -> float:
+        """Larger is better: the signed clearance, or minus the error of an error kind."""
+        return -self.value if self.kind in _ERRORS else self.value
+
     def message(self) -> str:
         """A sentence for a user, e.g. ``drones 3 and 5 overlap by 2.1 mm at t = 4.27 s``."""
         at, i, v = f"at t = {self.time:.2f} s", self.drones[0], self.value
@@ -158,7 +163,7 @@ class VerificationReport(NamedTuple):
         found = [c for c in self.checks if c.kind == kind]
         if not found:
             return None
-        return min(found, key=lambda c: c.value if kind not in _ERRORS else -c.value)
+        return min(found, key=lambda c: c.slack)
 
     def message(self, limit: int = 5) -> str:
         """One line per failure (at most `limit`), or that the plan is feasible."""
@@ -309,12 +314,12 @@ def verify_plan(plan: Plan, scenario: Scenario | None = None, *, n_times: int = 
         loop, terminal = _open_loop_checks(plan, scenario, tolerance, hold)
     checks += loop
     ordered = sorted((c for c in checks if not c.passed), key=lambda c: (
-        KINDS.index(c.kind), -c.value if c.kind in _ERRORS else c.value))
+        KINDS.index(c.kind), c.slack))
     failed_kinds = {c.kind for c in ordered}
     for kind in KINDS:
         found = [c for c in checks if c.kind == kind and c.passed]
         if found and kind not in failed_kinds:
-            ordered.append(min(found, key=lambda c: -c.value if kind in _ERRORS else c.value))
+            ordered.append(min(found, key=lambda c: c.slack))
     return VerificationReport(feasible=not failed_kinds, checks=tuple(ordered),
                               n_times=int(n_times), open_loop_terminal_error=terminal)
 
