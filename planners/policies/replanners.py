@@ -53,7 +53,9 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
     l = float(final_l if meta.l is None else meta.l)
     config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,
                           l0=l, chunk=min(base.chunk, steps))
-    return make_planner("tsympocnet", config=config, seed=seed, margin=plan.margin), params
+    # No flight per re-plan: the re-planning policy tracks each plan in the episode itself.
+    return make_planner("tsympocnet", config=config, seed=seed, margin=plan.margin,
+                        fly=False), params
 
 
 # How each registered method re-plans from a plan (the registry's names only).
