@@ -14,6 +14,7 @@ import gymnasium
 import jax
 import numpy as np
 import pytest
+from needs import needs_extra
 from scripts import load_script
 
 import planners.commands.compare
@@ -333,7 +334,7 @@ def test_rollout_gif_must_be_a_gif(capsys):
 
 
 def test_rollout_gif_into_a_new_directory(tmp_path, capsys):
-    pytest.importorskip("imageio")
+    needs_extra("imageio", "render")
     path = tmp_path / "new" / "dir" / "r.gif"
     assert main(["rollout", "--scenario", "single_obstacle", "--steps", "3", "--gif",
                  str(path)]) == 0

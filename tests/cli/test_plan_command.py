@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from needs import needs_extra
 from scripts import load_script
 
 from planners.cli import main
@@ -64,7 +65,7 @@ def test_example_quick_mode(tmp_path, capsys):
 
 
 def test_tsymp_plan_with_the_ipopt_baseline(tmp_path, capsys):
-    pytest.importorskip("casadi")
+    needs_extra("casadi", "ipopt")
     out = tmp_path / "ipopt"
     code = main(["plan", "--scenario", "single_obstacle", "--method", "ipopt", "--margin",
                  "0.01", "--time-limit", "60", "--out", str(out)])

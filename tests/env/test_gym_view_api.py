@@ -8,10 +8,13 @@ import gymnasium
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from needs import needs_extra
 
-from tsymp_env import ENV_ID, DroneSwarmEnv
+from tsymp_env import ENV_ID, DroneSwarmEnv, make_scenario
 from tsymp_env.gym_env import DroneSwarmGymEnv
+
+# A maximum acceleration other than 1, so that a missing or inverted factor shows.
+FOUR_FAST = make_scenario("four_agents", max_acceleration=2.5)
 
 
 @pytest.fixture(autouse=True)
@@ -33,12 +36,13 @@ def test_gymnasium_check_env(scenario, kwargs):
 
 @pytest.mark.parametrize("scenario", ["maze", "room_swap"])
 def test_sb3_check_env(scenario):
+    sb3_check_env = needs_extra("stable_baselines3.common.env_checker", "rl").check_env
     sb3_check_env(DroneSwarmGymEnv(scenario, max_steps=20, action_noise=0.05), warn=True)
 
 
 def test_joint_view_matches_the_parallel_env():
-    gym_env = DroneSwarmGymEnv("four_agents", max_steps=6, action_noise=0.2, start_jitter=0.01)
-    par = DroneSwarmEnv("four_agents", max_steps=6, action_noise=0.2, start_jitter=0.01)
+    gym_env = DroneSwarmGymEnv(FOUR_FAST, max_steps=6, action_noise=0.2, start_jitter=0.01)
+    par = DroneSwarmEnv(FOUR_FAST, max_steps=6, action_noise=0.2, start_jitter=0.01)
     obs, info = gym_env.reset(seed=5)
     pobs, _ = par.reset(seed=5)
     np.testing.assert_array_equal(obs, np.concatenate([pobs[a] for a in par.possible_agents]))
@@ -48,7 +52,7 @@ def test_joint_view_matches_the_parallel_env():
     while not done:
         a = rng.uniform(-1.5, 1.5, 8).astype(np.float32)  # out of range: clipped
         obs, reward, terminated, truncated, info = gym_env.step(a)
-        u = np.clip(a, -1, 1).reshape(4, 2) * par.scenario.max_acceleration
+        u = np.clip(a, -1, 1).reshape(4, 2) * 2.5
         pobs, pr, *_ = par.step({n: u[i] for i, n in enumerate(par.possible_agents)})
         np.testing.assert_allclose(obs, np.concatenate([pobs[n] for n in par.possible_agents]),
                                    atol=1e-6)
@@ -57,6 +61,19 @@ def test_joint_view_matches_the_parallel_env():
     assert truncated and not terminated
     assert info["running_cost"] == pytest.approx(par.running_cost, rel=1e-6)
     np.testing.assert_allclose(gym_env.state(), par.state(), atol=1e-6)
+
+
+def test_gym_action_is_the_acceleration_over_its_maximum():
+    """0.4 of a maximum of 2.5 moves the drones as a physical 1.0 does: v = 1.0 t (k = 0)."""
+    gym_env = DroneSwarmGymEnv(FOUR_FAST, max_steps=5)
+    par = DroneSwarmEnv(FOUR_FAST, max_steps=5)
+    gym_env.reset(seed=0)
+    par.reset(seed=0)
+    for _ in range(5):
+        gym_env.step(np.full(8, 0.4, np.float32))
+        par.step({n: np.ones(2, np.float32) for n in par.possible_agents})
+    np.testing.assert_allclose(gym_env.state(), par.state(), atol=1e-6)
+    np.testing.assert_allclose(par.velocities, 5 * par.dt * np.ones((4, 2)), rtol=1e-5)
 
 
 def test_gym_terminates_when_every_drone_has_crashed():

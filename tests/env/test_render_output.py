@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from needs import needs_extra
 
 from tsymp_env import DroneSwarmEnv, Scenario, make_scenario
 from tsymp_env.render import Renderer, agent_colours, save_trajectory_gif
@@ -98,7 +99,7 @@ def test_render_without_mode_warns():
 
 
 def test_save_trajectory_gif(tmp_path):
-    imageio = pytest.importorskip("imageio.v2")
+    imageio = needs_extra("imageio.v2", "render")
     s = Scenario(name="pair", dim=2, horizon=1.0, radius=0.05, room=[[-1, 1], [-1, 1]],
                  starts=[[-0.5, 0.0], [0.5, 0.0]], goals=[[0.5, 0.0], [-0.5, 0.0]])
     times = np.linspace(0.0, 1.0, 50)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from needs import needs_extra
 from plan_helpers import cubic_plan, parallel_lanes
 
 import planners.auto as auto
@@ -77,7 +78,7 @@ def test_a_feasible_first_attempt_ends_the_ladder(straight_lines):
 
 
 def test_the_ladder_climbs_every_rung_then_the_ipopt_polish_succeeds(straight_lines):
-    pytest.importorskip("casadi")
+    needs_extra("casadi", "ipopt")
     scenario = _one_obstacle()
     result = plan_auto(scenario, AutoOptions(margin=0.002))
     names = [a.rung for a in result.attempts]

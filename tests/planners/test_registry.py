@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from needs import needs_extra
 from plan_helpers import CubicPlanner
 from scripts import load_script
 
@@ -48,7 +49,7 @@ def test_options_cover_every_entry():
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_every_entry_round_trips_through_make_planner(name):
     if PLANNERS[name].extra:
-        pytest.importorskip("casadi")
+        needs_extra("casadi", "ipopt")
     planner = make_planner(name, **OPTIONS[name])
     options = _options_of(planner)
     assert isinstance(options, PLANNERS[name].options())
@@ -120,7 +121,7 @@ def test_pipeline_replanners_and_benchmark_read_the_registry():
 
 
 def test_scale_variant_is_an_option_of_the_ipopt_entry():
-    pytest.importorskip("casadi")
+    needs_extra("casadi", "ipopt")
     scale = load_script("benchmarks/scale.py")
     planner = scale.planner_of("ipopt-slots", 2, 60.0, None)
     assert (planner.config.guess, planner.config.seed, planner.config.time_limit) == (
@@ -158,7 +159,7 @@ def test_a_new_entry_is_one_change(monkeypatch):
 def test_each_kind_of_entry_plans(name):
     """A network entry and the IPOPT entry each return a plan of their own method."""
     if PLANNERS[name].extra:
-        pytest.importorskip("casadi")
+        needs_extra("casadi", "ipopt")
     options = ({"n_intervals": 20, "time_limit": 60.0} if name == "ipopt" else
                {"config": preset("fast").replace(stages=1, adam_steps=20, lbfgs_steps=0,
                                                  warmup=False, hidden=8, n_times=16,

@@ -9,8 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from needs import needs_extra
 
-casadi = pytest.importorskip("casadi", reason="the `ipopt` extra (casadi) is not installed")
+casadi = needs_extra("casadi", "ipopt")
 
 from scripts import load_script  # noqa: E402
 

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 import pytest
+from needs import needs_extra
 from plan_helpers import cubic_plan, parallel_lanes
 
 from planners.cli import main
@@ -97,7 +98,7 @@ def test_gym_view_with_predict_scores_the_same_as_the_parallel_view():
 
 @pytest.mark.slow  # importing torch alone takes seconds on a busy 2-core machine
 def test_an_sb3_model_evaluates_through_the_same_code():
-    sb3 = pytest.importorskip("stable_baselines3")
+    sb3 = needs_extra("stable_baselines3", "rl")
     from tsymp_env.gym_env import DroneSwarmGymEnv
 
     scenario = parallel_lanes(2)

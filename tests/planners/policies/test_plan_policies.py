@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg
+from needs import needs_extra
 from plan_helpers import CubicPlanner, cubic_plan, parallel_lanes
 
 from planners.evaluation.rollout import rollout
@@ -18,15 +19,12 @@ from planners.policies.tracking import PlanTrackingPolicy
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.scenario import Circle
 
-_ENVS: dict = {}
 
-
-def lanes_env(n_agents: int = 3, drag: float = 0.0, **kwargs) -> DroneSwarmEnv:
-    """One environment per configuration for the whole module (each compiles its step)."""
-    key = (n_agents, drag, repr(sorted(kwargs.items())))
-    if key not in _ENVS:
-        _ENVS[key] = DroneSwarmEnv(parallel_lanes(n_agents, drag=drag), **kwargs)
-    return _ENVS[key]
+def lanes_env(n_agents: int = 3, drag: float = 0.0, max_acceleration: float = 1.0,
+              **kwargs) -> DroneSwarmEnv:
+    """A fresh environment on parallel lanes (envs of equal shapes share one compiled step)."""
+    return DroneSwarmEnv(parallel_lanes(n_agents, drag=drag, max_acceleration=max_acceleration),
+                         **kwargs)
 
 
 def _fly(policy, env, seed=0):
@@ -182,12 +180,18 @@ def test_mismatched_dimension_raises():
 def test_a_margin_plan_fits_the_true_radius_environment():
     scenario = parallel_lanes(2)
     plan = cubic_plan(scenario.replace(radius=0.025), 101, margin=0.005)
-    PlanTrackingPolicy(plan, DroneSwarmEnv(scenario))  # radius 0.02 + margin 0.005
+    env = DroneSwarmEnv(scenario)
+    policy = PlanTrackingPolicy(plan, env)  # radius 0.02 + margin 0.005: accepted
+    flown = _fly(policy, env)
+    assert np.linalg.norm(flown.positions[-1] - scenario.goals, axis=-1).max() < 1e-3
+    # ... but not in an environment whose radius differs from both
+    with pytest.raises(ValueError, match="radius"):
+        PlanTrackingPolicy(plan, DroneSwarmEnv(scenario.replace(radius=0.015)))
 
 
 @pytest.mark.parametrize("cls", [PlanReplayPolicy, PlanTrackingPolicy])
 def test_predict_and_dict_call_agree(cls):
-    env = lanes_env(3, action_noise=0.02)
+    env = lanes_env(3, max_acceleration=2.5, action_noise=0.02)  # predict: u / 2.5
     scenario = env.scenario
     policy = cls(cubic_plan(scenario, 501), env)
     obs, _ = env.reset(seed=1)
@@ -196,7 +200,7 @@ def test_predict_and_dict_call_agree(cls):
         flat = np.concatenate([obs[a] for a in env.agents])
         joint, state = policy.predict(flat)
         assert state is None and joint.dtype == np.float32 and joint.shape == (6,)
-        expected = np.concatenate([actions[a] for a in env.agents]) / scenario.max_acceleration
+        expected = np.concatenate([actions[a] for a in env.agents]) / 2.5
         np.testing.assert_allclose(joint, expected, rtol=1e-6, atol=1e-7)
         batched, _ = policy.predict(np.stack([flat, flat]))
         np.testing.assert_allclose(batched, np.stack([joint, joint]))
@@ -304,7 +308,7 @@ def test_replanning_rejects_unconverged_and_colliding_plans():
 
 
 def test_replanning_with_the_ipopt_baseline_end_to_end():
-    pytest.importorskip("casadi")
+    needs_extra("casadi", "ipopt")
     from planners.policies.replanners import make_replanner
 
     env = lanes_env(3, action_noise=0.02, wind=[0.01, -0.005])

@@ -8,8 +8,9 @@ import warnings
 
 import numpy as np
 import pytest
+from needs import needs_extra
 
-pytest.importorskip("stable_baselines3")
+needs_extra("stable_baselines3", "rl")
 
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
 
@@ -57,8 +58,9 @@ def test_horizon_terminal_ends_at_the_horizon_as_termination():
 def test_shared_vec_env_reproduces_the_pettingzoo_env_step_for_step(seed):
     """One copy of the batched adapter, with jitter and noise, equals DroneSwarmEnv."""
     kwargs = {"dt": 0.5, "start_jitter": 0.01, "action_noise": 0.05}
-    venv = SharedSwarmVecEnv("four_agents", n_copies=1, **kwargs)
-    env = DroneSwarmEnv("four_agents", **kwargs)
+    scenario = make_scenario("four_agents", max_acceleration=2.5)  # slot action = u / 2.5
+    venv = SharedSwarmVecEnv(scenario, n_copies=1, **kwargs)
+    env = DroneSwarmEnv(scenario, **kwargs)
     venv.seed(seed)
     obs = venv.reset()
     ref, _ = env.reset(seed=seed)
@@ -69,7 +71,7 @@ def test_shared_vec_env_reproduces_the_pettingzoo_env_step_for_step(seed):
         action = rng.uniform(-1.2, 1.2, (4, 2)).astype(np.float32)
         obs, rewards, dones, infos = venv.step(action)
         ref, ref_rewards, _, _, ref_infos = env.step(
-            {a: np.clip(action[i], -1, 1) for i, a in enumerate(agents)})
+            {a: 2.5 * np.clip(action[i], -1, 1) for i, a in enumerate(agents)})
         np.testing.assert_allclose(rewards, [ref_rewards[a] for a in agents], rtol=1e-5,
                                    atol=1e-6)
         last = k == env.max_steps - 1
@@ -101,7 +103,7 @@ def test_shared_vec_env_is_deterministic_for_equal_seeds():
 
 def test_supersuit_recipe_runs_on_the_env_but_cannot_be_seeded_by_ppo():
     """The verified SuperSuit path (why the project uses its own adapter)."""
-    ss = pytest.importorskip("supersuit")
+    ss = needs_extra("supersuit", "rl")
     from stable_baselines3 import PPO
 
     venv = ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(
