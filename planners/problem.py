@@ -194,16 +194,19 @@ class ControlProblem:
         a = u - self.drag * v * jnp.abs(v)
         return jnp.concatenate([v.ravel(), a.ravel()])
 
-    def hamiltonian(self, x: jax.Array, p: jax.Array, eps: jax.Array | float,
-                    l: jax.Array | float) -> jax.Array:
-        """H_{eps,l}(x, p) of one phase-space point (x, p), each shape (n,)."""
+    def kinetic_hamiltonian(self, x: jax.Array, p: jax.Array) -> jax.Array:
+        """H without its penalty term: p.f(x) + 1/2|B^T p|^2 - 1/2 c|v|^2 (1/2|p|^2 first-order)."""
         if self.first_order:
-            return 0.5 * jnp.sum(p * p) - self.penalty(x, eps, l)
+            return 0.5 * jnp.sum(p * p)
         u = self.control(p)
         v = self.velocities(x)
         drift = jnp.concatenate([v.ravel(), (-self.drag * v * jnp.abs(v)).ravel()])
-        return (jnp.dot(p, drift) + 0.5 * jnp.sum(u * u)
-                - 0.5 * self.velocity_cost * jnp.sum(v * v) - self.penalty(x, eps, l))
+        return jnp.dot(p, drift) + 0.5 * jnp.sum(u * u) - 0.5 * self.velocity_cost * jnp.sum(v * v)
+
+    def hamiltonian(self, x: jax.Array, p: jax.Array, eps: jax.Array | float,
+                    l: jax.Array | float) -> jax.Array:
+        """H_{eps,l}(x, p) of one phase-space point (x, p), each shape (n,)."""
+        return self.kinetic_hamiltonian(x, p) - self.penalty(x, eps, l)
 
     def hamiltonian_vector_field(self, x: jax.Array, p: jax.Array, eps: jax.Array | float,
                                  l: jax.Array | float) -> tuple[jax.Array, jax.Array]:

@@ -85,6 +85,11 @@ class TSympOCNetConfig:
             barrier summed over every constraint closer than `penalty_cutoff`; see
             :mod:`planners.problem`).
         penalty_cutoff: Clearance from which the "sum" penalty vanishes (> every l).
+        neighbours: Pairs of the penalty: None (published) every pair at every time
+            sample; k >= 1 each drone's k nearest drones at each time sample, found from
+            the current positions at every step (:mod:`planners.tsympocnet.neighbours`;
+            the same loss for "max", and for "sum" wherever no drone has more than k
+            others closer than `penalty_cutoff`).
         initial_guess: "latent" (published: the network starts near the identity, so the
             plan starts on the latent straight lines) or "routes" (the network is first
             fitted to collision-free grid routes, :mod:`planners.tsympocnet.init_fit`;
@@ -120,6 +125,7 @@ class TSympOCNetConfig:
     pinn_depth: int = 3
     penalty: str = "max"
     penalty_cutoff: float = 0.1
+    neighbours: int | None = None
     initial_guess: str = "latent"
 
     def __post_init__(self) -> None:
@@ -148,6 +154,8 @@ class TSympOCNetConfig:
         _int(self, "chunk")
         check_choice("penalty", self.penalty, PENALTIES)
         check_float("penalty_cutoff", self.penalty_cutoff, minimum=0, exclusive=True)
+        if self.neighbours is not None:
+            _int(self, "neighbours")
         check_choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
         if self.initial_guess != "latent" and self.warmup:
             raise ValueError(f"`warmup=True` cannot be combined with `initial_guess="

@@ -15,6 +15,10 @@ Where the code and the paper differ, the code is followed (its table used it):
 - H is :meth:`planners.problem.ControlProblem.hamiltonian`: the max-over-constraints
   penalty floored at 0 with the C^1 quadratic branch, componentwise drag.
 
+With ``neighbours=k`` (``TSympOCNetConfig.neighbours``) the penalty takes, at every time
+sample, only each drone's k nearest drones (:mod:`planners.tsympocnet.neighbours`); the
+default (None) takes every pair, as published.
+
 A :class:`Model` bundles ``init`` and ``trajectory`` so the trainer runs
 TSympOCNet and the PINN baseline (:mod:`planners.baselines.pinn`) on the same machinery.
 """
@@ -32,6 +36,11 @@ from planners.problem import ControlProblem
 from planners.tsympocnet import network
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import LatentTrajectory, interpolate_latent
+from planners.tsympocnet.neighbours import (
+    neighbour_constraints,
+    neighbour_residuals,
+    time_neighbours,
+)
 
 __all__ = ["Model", "boundary_error", "hamiltonian_residuals", "physics_loss", "sample_times",
            "tsympocnet_model", "tsympocnet_trajectory", "uniform_times"]
@@ -123,16 +132,36 @@ def boundary_error(x: jax.Array, latent: LatentTrajectory) -> jax.Array:
 
 def physics_loss(model: Model, problem: ControlProblem, params: Any, latent: LatentTrajectory,
                  t: jax.Array, eps: jax.Array | float, l: jax.Array | float,
-                 boundary_weight: float) -> tuple[jax.Array, jax.Array]:
+                 boundary_weight: float, neighbours: int | None = None
+                 ) -> tuple[jax.Array, jax.Array]:
     """The training loss at times `t` (t[0] = 0 and t[-1] = T).
+
+    Args:
+        model: The trajectory model.
+        problem: The control problem.
+        params: The model's parameters.
+        latent: The latent solution on its grid.
+        t: Times, shape (N,).
+        eps: Penalty weight.
+        l: Penalty width.
+        boundary_weight: Weight of the boundary error.
+        neighbours: None (every pair) or k: the pair penalty on each drone's k nearest
+            drones at each time, found from the current positions without gradient.
 
     Returns:
         (loss, min_constraint): the scalar loss and the smallest constraint value
-        h(x(t)) over the samples (a diagnostic, not differentiated).
+        h(x(t)) over the samples (a diagnostic, not differentiated; the closest pair is
+        always listed, so it is the same with a neighbour list).
     """
     x, p, xdot, pdot = model.trajectory(params, latent, t)
-    rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, eps, l)
+    if neighbours is None:
+        rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, eps, l)
+        h = jax.vmap(problem.constraints)(jax.lax.stop_gradient(x))
+    else:
+        lists = time_neighbours(problem, x, neighbours)
+        rx, rp = neighbour_residuals(problem, x, p, xdot, pdot, lists, eps, l)
+        h = jax.vmap(lambda xi, ni: neighbour_constraints(problem, xi, ni, jnp.inf))(
+            jax.lax.stop_gradient(x), lists)
     loss = jnp.mean(rx**2) + jnp.mean(rp**2) + boundary_weight * boundary_error(x, latent)
-    h = jax.vmap(problem.constraints)(jax.lax.stop_gradient(x))
     h_min = jnp.min(h) if h.shape[-1] else jnp.asarray(jnp.inf, x.dtype)
     return loss, h_min

@@ -120,7 +120,7 @@ class Trainer:
     # -- pure pieces ---------------------------------------------------------------
     def _loss(self, params: Any, data: StageData, t: jax.Array) -> tuple[jax.Array, jax.Array]:
         return physics_loss(self.model, self.problem, params, data.latent, t, data.eps, data.l,
-                            self.config.boundary_weight)
+                            self.config.boundary_weight, self.config.neighbours)
 
     def _evaluate(self, params: Any, data: StageData) -> tuple[jax.Array, jax.Array]:
         return self._loss(params, data, self.eval_times)
