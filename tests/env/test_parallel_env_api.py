@@ -378,7 +378,17 @@ def test_envs_differing_in_numbers_share_one_compilation():
 
 
 def test_pickle_round_trip(env):
+    """A clone of a stepped env has its settings and, reset, flies as the original does."""
+    env.step({a: np.full(2, 0.5, np.float32) for a in env.agents})
     clone = pickle.loads(pickle.dumps(env))
     assert clone.scenario.to_dict() == env.scenario.to_dict() and clone.max_steps == 5
-    clone.reset(seed=0)
-    clone.step(zeros(clone))
+    assert clone.options == env.options
+    traces = []
+    for e in (env, clone):
+        e.reset(seed=3)
+        rewards = [e.step({a: np.full(2, 0.3, np.float32) for a in e.agents})[1]
+                   for _ in range(3)]
+        traces.append((e.state(), [sorted(r.items()) for r in rewards]))
+    np.testing.assert_array_equal(traces[0][0], traces[1][0])
+    assert traces[0][1] == traces[1][1]
+    assert traces[0][0][-1] == pytest.approx(3 * env.dt)  # it did step
