@@ -1,0 +1,201 @@
+"""The TSympOCNet re-planner: a few warm-started Adam steps in one compiled program.
+
+:class:`TSympOCNetReplanner` has the planner protocol ``plan(scenario, warm_start) ->
+(plan, warm_start)`` of :class:`planners.policies.ReplanningPolicy`. The scenario is
+the re-plan's ("from the current state to the goals in T_r = T - t"); the warm start
+is the network parameters of the previous plan (the first plan's, from
+``PlanResult.params`` or a ``plan.npz`` that carries them). Each call is one run of a
+:class:`planners.policies.replan_program.ReplanProgram`, compiled once per drone count
+and reused for every remaining horizon, goal and obstacle set (obstacles are padded to
+a capacity that grows, with one recompilation, only when an event adds more than it
+holds). No verification or flight runs per re-plan: the policy checks the planned
+clearance itself.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from typing import Any
+
+import jax
+import numpy as np
+
+from planners.plan import Plan, PlanMeta
+from planners.policies.replan_program import ObstacleCapacity, ReplanProgram
+from planners.tsympocnet import network
+from planners.tsympocnet.config import TSympOCNetConfig
+from tsymp_env.checks import check_float, check_int
+from tsymp_env.scenario import Scenario
+
+__all__ = ["TSympOCNetReplanner", "restrict_params"]
+
+
+def restrict_params(params: network.TLSympNetParams, keep: Any, n_agents: int,
+                    dim: int) -> network.TLSympNetParams:
+    """The parameters of the same network on a subset of its drones.
+
+    Drops the columns of K that act on the removed drones' positions and velocities
+    (the global layout (positions, velocities), agent-major); the rows of K, b and the
+    time MLPs are shared by all drones and stay.
+
+    Args:
+        params: Parameters of a network of `n_agents` drones.
+        keep: Indices of the drones kept, in order.
+        n_agents: The drone count of `params`.
+        dim: Spatial dimension.
+
+    Raises:
+        ValueError: If `params` does not act on 2 `n_agents` `dim` coordinates or `keep` is
+            out of range.
+    """
+    keep = np.asarray(keep, dtype=int).reshape(-1)
+    n = 2 * n_agents * dim
+    if params.K.shape[-1] != n:
+        raise ValueError(f"`params` act on {params.K.shape[-1]} coordinates, expected 2 M dim "
+                         f"= {n} for M = {n_agents}")
+    if keep.size and (keep.min() < 0 or keep.max() >= n_agents):
+        raise ValueError(f"`keep` must index drones 0..{n_agents - 1}, got {keep.tolist()}")
+    cols = np.concatenate([block * n_agents * dim + i * dim + np.arange(dim)
+                           for block in (0, 1) for i in keep]).astype(int)
+    return params._replace(K=params.K[..., cols])
+
+
+class TSympOCNetReplanner:
+    """Re-plans with `steps` Adam steps from the previous network parameters.
+
+    Args:
+        scenario: The scenario of the first plan (its horizon is the network's clock).
+        config: The first plan's network config (sizes, activation, dtype, penalty).
+        eps: Penalty weight of the re-plans (the first plan's final one).
+        l: Penalty width of the re-plans.
+        steps: Adam steps per re-plan.
+        learning_rate: Adam's learning rate per re-plan.
+        margin: Radius inflation of the constraints (the first plan's).
+        seed: PRNG seed of the time samples.
+        n_out: Points of each re-plan's uniform time grid.
+        extra_obstacles: Room for obstacles beyond the scenario's own, per kind, before
+            the program has to be recompiled.
+
+    Raises:
+        ValueError: On a bad budget, rate or size.
+    """
+
+    def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, eps: float, l: float,
+                 steps: int = 100, learning_rate: float = 3e-3, margin: float = 0.0,
+                 seed: int = 0, n_out: int = 201, extra_obstacles: int = 4):
+        if not isinstance(config, TSympOCNetConfig):
+            raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
+        self.scenario, self.config = scenario, config
+        self.eps = check_float("eps", eps, minimum=0, exclusive=True)
+        self.l = check_float("l", l, minimum=0, exclusive=True)
+        self.steps = check_int("steps", steps, minimum=1)
+        self.learning_rate = check_float("learning_rate", learning_rate, minimum=0,
+                                         exclusive=True)
+        self.margin = check_float("margin", margin, minimum=0)
+        self.seed = check_int("seed", seed, minimum=0)
+        self.n_out = check_int("n_out", n_out, minimum=3)
+        extra = check_int("extra_obstacles", extra_obstacles, minimum=0)
+        g = scenario.geometry()
+        self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra,
+                                         g.segment_half_widths.shape[0] + extra,
+                                         g.box_lows.shape[0] + extra)
+        self._programs: dict[tuple[int, ObstacleCapacity], ReplanProgram] = {}
+        self.calls = 0
+
+    def _precision(self) -> contextlib.AbstractContextManager[Any]:
+        return (jax.enable_x64(True) if self.config.dtype == "float64"
+                else contextlib.nullcontext())
+
+    def program(self, n_agents: int) -> ReplanProgram:
+        """The compiled program of `n_agents` drones at the current obstacle capacity."""
+        key = (n_agents, self.capacity)
+        if key not in self._programs:
+            s = self.scenario
+            if not 1 <= n_agents <= s.n_agents:
+                raise ValueError(f"a re-plan has 1 to {s.n_agents} drones (the first plan's), "
+                                 f"got {n_agents}")
+            # Only the drone count matters to the program: any subset of the drones will do.
+            family = s.replace(starts=s.starts[:n_agents], goals=s.goals[:n_agents],
+                               start_velocities=s.start_velocities[:n_agents],
+                               goal_velocities=s.goal_velocities[:n_agents])
+            self._programs[key] = ReplanProgram(
+                family, self.config, steps=self.steps, learning_rate=self.learning_rate,
+                margin=self.margin, n_out=self.n_out, full_horizon=s.horizon)
+        return self._programs[key]
+
+    @property
+    def n_traces(self) -> int:
+        """How many times any of the re-plan programs was traced (compiled)."""
+        return sum(p.n_traces for p in self._programs.values())
+
+    def _grow(self, scenario: Scenario) -> None:
+        g = scenario.geometry()
+        have = (g.circle_radii.shape[0], g.segment_half_widths.shape[0], g.box_lows.shape[0])
+        if any(h > c for h, c in zip(have, self.capacity)):
+            self.capacity = ObstacleCapacity(*(max(h, c) + 4 for h, c in zip(have,
+                                                                             self.capacity)))
+
+    def initial_params(self, n_agents: int) -> network.TLSympNetParams:
+        """An untrained network of `n_agents` drones (near the identity)."""
+        n = 2 * n_agents * self.scenario.dim
+        c = self.config
+        with self._precision():
+            return network.init_tl_sympnet(jax.random.PRNGKey(self.seed), n,
+                                           n_modules=c.n_modules, width=c.network_width(n),
+                                           hidden=c.mlp_hidden(n),
+                                           hidden_layers=c.hidden_layers, dtype=c.dtype)
+
+    def restrict_warm_start(self, warm_start: Any, keep: Any, n_agents: int) -> Any:
+        """The warm start of the same network on the drones `keep` of `n_agents`."""
+        if warm_start is None:
+            return None
+        return restrict_params(warm_start, keep, n_agents, self.scenario.dim)
+
+    def plan(self, scenario: Scenario, warm_start: Any = None) -> tuple[Plan, Any]:
+        """One re-plan of `scenario` (horizon T_r <= T) from `warm_start` parameters.
+
+        Returns:
+            (plan on `n_out` uniform times of [0, T_r], the new parameters).
+
+        Raises:
+            ValueError: If the horizon exceeds the network's clock, or `warm_start`
+                does not fit the scenario's drone count.
+        """
+        if scenario.horizon > self.scenario.horizon + 1e-9:
+            raise ValueError(f"the re-plan's horizon {scenario.horizon} exceeds the first "
+                             f"plan's T = {self.scenario.horizon}")
+        start = time.perf_counter()
+        m, d = scenario.n_agents, scenario.dim
+        self._grow(scenario)
+        with self._precision():
+            params = self.initial_params(m) if warm_start is None else warm_start
+            if params.K.shape[-1] != 2 * m * d:
+                raise ValueError(f"`warm_start` acts on {params.K.shape[-1]} coordinates, the "
+                                 f"scenario has {m} drones (2 M dim = {2 * m * d}); restrict it "
+                                 "with restrict_warm_start")
+            program = self.program(m)
+            key = jax.random.fold_in(jax.random.PRNGKey(self.seed), self.calls)
+            self.calls += 1
+            out = program.run(params, program.inputs(scenario, self.capacity, self.eps, self.l,
+                                                     key))
+            x, p = np.asarray(out.x, np.float64), np.asarray(out.p, np.float64)
+            loss = float(out.loss)
+        k = self.n_out
+        positions, velocities = x[:, : m * d].reshape(k, m, d), x[:, m * d:].reshape(k, m, d)
+        controls = p[:, m * d:].reshape(k, m, d)
+        costates = np.concatenate([p[:, : m * d].reshape(k, m, d), controls], axis=-1)
+        times = np.linspace(0.0, scenario.horizon, k)
+        finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
+        meta = PlanMeta(scenario=scenario.to_dict(), planner="tsympocnet",
+                        config=self.config.to_dict(), margin=self.margin, eps=self.eps,
+                        l=self.l, seed=self.seed,
+                        metrics={"hamiltonian_residual": loss, "steps": self.steps,
+                                 "converged": finite and np.isfinite(loss),
+                                 "runtime_s": time.perf_counter() - start})
+        if not finite:
+            positions, velocities, controls, costates = (np.nan_to_num(a) for a in
+                                                         (positions, velocities, controls,
+                                                          costates))
+        return Plan(times, positions, velocities, controls, costates, meta), out.params
+

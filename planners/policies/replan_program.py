@@ -1,0 +1,298 @@
+"""One compiled TSympOCNet re-plan, reused across re-plans of every remaining horizon.
+
+A re-plan from step k solves the scenario "from the current state to the (current)
+goals in the remaining time T_r = T - t_k" with a few Adam steps, warm-started from
+the previous network parameters. Everything that changes from one re-plan to the
+next is traced data of one jitted program (:class:`ReplanInputs`): the latent LQR
+solution of the new boundary (same grid size for every T_r), T_r itself, the elapsed
+time t_k, the penalty (eps, l), the obstacles (padded to a fixed capacity with
+obstacles far outside the room, which no penalty sees) and the PRNG key. The shapes
+depend only on the number of drones, so the program compiles once per drone count
+(:attr:`ReplanProgram.n_traces` counts the traces).
+
+The network is the plan's TL-SympNet on the window [t_k, T] of the original clock:
+its time MLPs read tau = (t_k + s) / T at the window time s in [0, T_r], and the "up"
+modules vanish at both ends of the window (factor sigma (1 - sigma), sigma = s / T_r),
+so the plan starts and ends exactly at the latent's boundary states. At t_k = 0 and
+T_r = T this is the network of :mod:`planners.tsympocnet.network` itself, so the first
+plan's parameters are the natural warm start of the first re-plan, and each re-plan's
+parameters the warm start of the next (they share the clock).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import scipy.linalg
+
+from planners.problem import ControlProblem
+from planners.tsympocnet import network
+from planners.tsympocnet.config import TSympOCNetConfig
+from planners.tsympocnet.latent import (
+    LatentTrajectory,
+    agent_lqr,
+    hamiltonian_matrix,
+    interpolate_latent,
+)
+from planners.tsympocnet.loss import boundary_error, hamiltonian_residuals, sample_times
+from tsymp_env.checks import check_float, check_int
+from tsymp_env.geometry import Geometry
+from tsymp_env.scenario import Scenario
+
+__all__ = ["ObstacleCapacity", "ReplanInputs", "ReplanOutput", "ReplanProgram",
+           "latent_by_steps", "pad_geometry", "window_trajectory"]
+
+_FAR = 1.0e3  # padding obstacles sit this far outside the room: clearance ~1e3, no penalty
+
+
+class ObstacleCapacity(NamedTuple):
+    """How many obstacles of each kind the compiled program holds (padded up to these)."""
+
+    circles: int
+    segments: int
+    boxes: int
+
+
+class ReplanInputs(NamedTuple):
+    """Traced inputs of one re-plan (same shapes for every re-plan of one drone count).
+
+    Attributes:
+        latent: The latent LQR solution of the re-plan's boundary on [0, T_r].
+        horizon: The remaining time T_r.
+        elapsed: The time t_k already flown (the network's clock starts there).
+        eps: Penalty weight.
+        l: Penalty width.
+        geometry: Obstacles padded to the program's capacity, and the walls.
+        key: PRNG key of the time samples.
+    """
+
+    latent: LatentTrajectory
+    horizon: jax.Array
+    elapsed: jax.Array
+    eps: jax.Array
+    l: jax.Array
+    geometry: Geometry
+    key: jax.Array
+
+
+class ReplanOutput(NamedTuple):
+    """What one compiled re-plan returns.
+
+    Attributes:
+        params: The network parameters after the Adam steps.
+        loss: The loss on the uniform output times at the end.
+        h_min: The least (inflated-radius) constraint value on those times.
+        x: States on the output times, shape (n_out, n).
+        p: Costates on the output times, shape (n_out, n).
+    """
+
+    params: Any
+    loss: jax.Array
+    h_min: jax.Array
+    x: jax.Array
+    p: jax.Array
+
+
+def window_trajectory(params: network.TLSympNetParams, latent: LatentTrajectory, s: jax.Array,
+                      horizon: jax.Array, elapsed: jax.Array, full_horizon: float,
+                      activation: str) -> tuple[jax.Array, ...]:
+    """(x, p, x', p') at window times `s` in [0, T_r], through one JVP over (y, q, s).
+
+    Args:
+        params: TL-SympNet parameters (trained on the clock [0, `full_horizon`]).
+        latent: The latent solution on [0, T_r].
+        s: Window times, shape (N,).
+        horizon: T_r.
+        elapsed: t_k, the start of the window on the network's clock.
+        full_horizon: T, the length of the network's clock.
+        activation: Time-MLP activation.
+    """
+    z, zdot = interpolate_latent(latent, s, horizon)
+    n = z.shape[-1] // 2
+
+    def phi(y: jax.Array, q: jax.Array, t: jax.Array) -> tuple[jax.Array, jax.Array]:
+        sigma = (t / horizon)[:, None]
+        raw = 0.01 * network.mlp(params.mlp, (elapsed + t)[:, None] / full_horizon, activation)
+        x, p = y, q
+        for i in range(params.K.shape[0]):
+            kind = network.module_kind(i)
+            coeff = sigma * (1.0 - sigma) * raw[i] if kind == "up" else raw[i]
+            x, p = network.apply_module(params.K[i], params.b[i], coeff, kind, x, p)
+        return x, p
+
+    (x, p), (xdot, pdot) = jax.jvp(phi, (z[:, :n], z[:, n:], s),
+                                   (zdot[:, :n], zdot[:, n:], jnp.ones_like(s)))
+    return x, p, xdot, pdot
+
+
+def latent_by_steps(problem: ControlProblem, n_grid: int,
+                    dtype: jnp.dtype | str = jnp.float32) -> LatentTrajectory:
+    """:func:`planners.tsympocnet.latent.solve_latent`, with the grid propagated step by step.
+
+    The same latent LQR solution z(t) = expm(Hm t) z0 on `n_grid` uniform points of
+    [0, T], computed in float64 as z_{g+1} = expm(Hm h) z_g with one 4 d x 4 d
+    exponential per call (the batch of `n_grid` exponentials of ``solve_latent`` took
+    most of a re-plan's time). Second-order problems only.
+    """
+    m, d, T = problem.n_agents, problem.dim, problem.horizon
+    Hm = hamiltonian_matrix(*agent_lqr(d, problem.velocity_cost))
+    dx = 2 * d
+    rows = lambda x: x.reshape(2, m, d).transpose(1, 0, 2).reshape(m, dx)  # noqa: E731
+    x0, xT = rows(np.asarray(problem.x0, np.float64)), rows(np.asarray(problem.xT, np.float64))
+    phi = scipy.linalg.expm(Hm * T)
+    q0 = np.linalg.solve(phi[:dx, dx:], (xT - x0 @ phi[:dx, :dx].T).T).T
+    # Blocks of b steps: powers E^0..E^(b-1) of the one-step map, then one start per block.
+    step = scipy.linalg.expm(Hm * (T / (n_grid - 1))).T
+    b = int(np.ceil(np.sqrt(n_grid)))
+    powers = np.empty((b, 2 * dx, 2 * dx))
+    powers[0] = np.eye(2 * dx)
+    for r in range(1, b):
+        powers[r] = powers[r - 1] @ step
+    jump = powers[-1] @ step
+    starts = np.empty((b, m, 2 * dx))
+    starts[0] = np.concatenate([x0, q0], axis=-1)
+    for k in range(1, b):
+        starts[k] = starts[k - 1] @ jump
+    z = np.einsum("kmi,rij->krmj", starts, powers).reshape(b * b, m, 2 * dx)[:n_grid]
+    zdot = z @ Hm.T
+
+    def glob(a: np.ndarray) -> np.ndarray:  # (G, M, 2 d) per agent -> (G, 2 M d) global
+        return np.moveaxis(a.reshape(n_grid, m, 2, d), 1, 2).reshape(n_grid, dx * m)
+
+    z_g = np.concatenate([glob(z[..., :dx]), glob(z[..., dx:])], axis=-1)
+    zd_g = np.concatenate([glob(zdot[..., :dx]), glob(zdot[..., dx:])], axis=-1)
+    z_g[0, : problem.state_dim] = problem.x0
+    z_g[-1, : problem.state_dim] = problem.xT
+    cast = lambda a: jnp.asarray(a, dtype=dtype)  # noqa: E731
+    return LatentTrajectory(z=cast(z_g), zdot=cast(zd_g), x0=cast(problem.x0),
+                            xT=cast(problem.xT))
+
+
+def _pad(rows: np.ndarray, count: int, fill: np.ndarray) -> np.ndarray:
+    extra = count - rows.shape[0]
+    return rows if extra <= 0 else np.concatenate([rows, np.broadcast_to(fill, (extra,
+                                                                                *fill.shape))])
+
+
+def pad_geometry(geometry: Geometry, capacity: ObstacleCapacity, dim: int) -> Geometry:
+    """`geometry` with each kind of obstacle padded to `capacity` by far-away dummies.
+
+    Raises:
+        ValueError: If `geometry` holds more obstacles of a kind than `capacity`.
+    """
+    g = geometry
+    counts = ObstacleCapacity(g.circle_radii.shape[0], g.segment_half_widths.shape[0],
+                              g.box_lows.shape[0])
+    for name, have, room in zip(ObstacleCapacity._fields, counts, capacity):
+        if have > room:
+            raise ValueError(f"`geometry` holds {have} {name}, more than the capacity {room}")
+    far = np.full(dim, _FAR)
+    zero = np.zeros(())
+    return Geometry(
+        circle_centers=_pad(np.asarray(g.circle_centers, np.float64).reshape(-1, dim),
+                            capacity.circles, far),
+        circle_radii=_pad(np.asarray(g.circle_radii, np.float64), capacity.circles, zero),
+        segment_starts=_pad(np.asarray(g.segment_starts, np.float64).reshape(-1, dim),
+                            capacity.segments, far),
+        segment_ends=_pad(np.asarray(g.segment_ends, np.float64).reshape(-1, dim),
+                          capacity.segments, far),
+        segment_half_widths=_pad(np.asarray(g.segment_half_widths, np.float64),
+                                 capacity.segments, zero),
+        box_lows=_pad(np.asarray(g.box_lows, np.float64).reshape(-1, dim), capacity.boxes, far),
+        box_highs=_pad(np.asarray(g.box_highs, np.float64).reshape(-1, dim), capacity.boxes,
+                       far),
+        room=g.room)
+
+
+class ReplanProgram:
+    """The compiled re-plan of one drone count: `steps` Adam steps, then the plan's samples.
+
+    Args:
+        scenario: Any scenario of the family (its dim, drag, velocity cost, radius and
+            drone count are the program's; its horizon is the network's clock T).
+        config: The network's config (sizes, activation, dtype, time samples, penalty).
+        steps: Adam steps per re-plan (the small budget).
+        learning_rate: Adam's learning rate.
+        margin: Radius inflation of the constraints.
+        n_out: Uniform output times of each re-plan's plan (both ends included).
+        full_horizon: The network's clock T (default the scenario's horizon).
+    """
+
+    def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, steps: int,
+                 learning_rate: float, margin: float = 0.0, n_out: int = 201,
+                 full_horizon: float | None = None):
+        self.steps = check_int("steps", steps, minimum=1)
+        self.learning_rate = check_float("learning_rate", learning_rate, minimum=0,
+                                         exclusive=True)
+        self.n_out = check_int("n_out", n_out, minimum=3)
+        self.config, self.margin = config, float(margin)
+        self.full_horizon = float(scenario.horizon if full_horizon is None else full_horizon)
+        self.dtype = jnp.dtype(config.dtype)
+        self.n_agents, self.dim = scenario.n_agents, scenario.dim
+        # The problem's static part; its geometry and boundary are replaced by traced data.
+        self.problem = ControlProblem.from_scenario(scenario, margin=margin,
+                                                    **config.problem_options())
+        self.n_traces = 0
+        self._run = jax.jit(self._program)
+
+    # -- the pure program ------------------------------------------------------------
+    def _loss(self, params: Any, inputs: ReplanInputs, s: jax.Array,
+              problem: ControlProblem) -> tuple[jax.Array, jax.Array]:
+        x, p, xdot, pdot = window_trajectory(params, inputs.latent, s, inputs.horizon,
+                                             inputs.elapsed, self.full_horizon,
+                                             self.config.activation)
+        rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, inputs.eps, inputs.l)
+        loss = (jnp.mean(rx**2) + jnp.mean(rp**2)
+                + self.config.boundary_weight * boundary_error(x, inputs.latent))
+        h = jax.vmap(problem.constraints)(jax.lax.stop_gradient(x))
+        return loss, jnp.min(h)
+
+    def _program(self, params: Any, inputs: ReplanInputs) -> ReplanOutput:
+        self.n_traces += 1  # runs once per trace: the test's compilation counter
+        problem = ControlProblem(**{**self.problem.__dict__, "geometry": inputs.geometry})
+        adam = optax.adam(self.learning_rate)
+        n_times = self.config.n_times
+
+        def step(carry: tuple[Any, Any, jax.Array], _: Any) -> tuple[tuple[Any, Any, jax.Array],
+                                                                     jax.Array]:
+            p_, opt, key = carry
+            key, sub = jax.random.split(key)
+            s = sample_times(sub, n_times, inputs.horizon, self.dtype)
+            (loss, _), grads = jax.value_and_grad(self._loss, has_aux=True)(p_, inputs, s,
+                                                                              problem)
+            updates, opt_new = adam.update(grads, opt, p_)
+            new = optax.apply_updates(p_, updates)
+            ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
+            keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
+                lambda u, v: jnp.where(ok, u, v), a, b)
+            return (keep(new, p_), keep(opt_new, opt), key), loss
+
+        (params, _, _), _ = jax.lax.scan(step, (params, adam.init(params), inputs.key), None,
+                                         length=self.steps)
+        s = jnp.linspace(0.0, 1.0, self.n_out, dtype=self.dtype) * inputs.horizon
+        loss, h_min = self._loss(params, inputs, s, problem)
+        x, p, _, _ = window_trajectory(params, inputs.latent, s, inputs.horizon, inputs.elapsed,
+                                       self.full_horizon, self.config.activation)
+        return ReplanOutput(params=params, loss=loss, h_min=h_min, x=x, p=p)
+
+    # -- the shell -------------------------------------------------------------------
+    def inputs(self, scenario: Scenario, capacity: ObstacleCapacity, eps: float, l: float,
+               key: jax.Array) -> ReplanInputs:
+        """The traced inputs of re-planning `scenario` (its horizon is T_r)."""
+        problem = ControlProblem.from_scenario(scenario, margin=self.margin,
+                                               **self.config.problem_options())
+        cast = lambda a: jnp.asarray(a, self.dtype)  # noqa: E731
+        geometry = pad_geometry(scenario.geometry(), capacity, scenario.dim)
+        geometry = jax.tree_util.tree_map(cast, geometry)
+        return ReplanInputs(latent=latent_by_steps(problem, self.config.latent_grid, self.dtype),
+                            horizon=cast(scenario.horizon),
+                            elapsed=cast(self.full_horizon - scenario.horizon),
+                            eps=cast(eps), l=cast(l), geometry=geometry, key=key)
+
+    def run(self, params: Any, inputs: ReplanInputs) -> ReplanOutput:
+        """Runs the compiled re-plan (compiling it on the first call of a shape)."""
+        return self._run(params, inputs)
