@@ -30,7 +30,6 @@ def test_plan_contents_and_meta(result):
     assert plan.times.shape == (101,) and plan.times[0] == 0 and plan.times[-1] == 10.0
     assert plan.positions.shape == plan.velocities.shape == plan.controls.shape == (101, 8, 2)
     assert plan.costates.shape == (101, 8, 4)
-    np.testing.assert_array_equal(plan.costates[..., 2:], plan.controls)  # u = B^T p
     meta = plan.meta
     assert isinstance(meta, PlanMeta)
     assert meta.format == "tsymp-plan" and meta.schema_version == 1

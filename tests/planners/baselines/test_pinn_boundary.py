@@ -32,17 +32,25 @@ def test_pinn_learns_boundary_and_lowers_loss():
     assert loss1 < loss0 / 10
     x, *_ = jax.jit(lambda p: model.trajectory(p, data.latent, jnp.asarray([0.0, 10.0])))(
         result.params)
-    # boundary held by the penalty only: close, not exact
+    # boundary held by the penalty only: close (seeds 0-2 read 2e-4 to 1.4e-3), not exact
     err = np.abs(np.asarray(x) - np.stack([prob.x0, prob.xT]))
-    assert err.max() < 0.1
+    assert err.max() < 5e-3  # a tenth of the drone radius
 
 
-def test_plan_with_pinn_method():
-    res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
-                        n_times=51)
+@pytest.fixture(scope="module")
+def pinn_plan():
+    """One short PINN plan of single_obstacle, shared by the tests that read it."""
+    return plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
+                         n_times=51)
+
+
+def test_plan_with_pinn_method(pinn_plan):
+    res = pinn_plan
     assert res.plan.meta.planner == "pinn"
     assert res.plan.positions.shape == (51, 1, 2)
-    assert res.plan.meta.metrics["terminal_error"] > 0  # not exact by construction
+    goal = make_scenario("single_obstacle").goals
+    assert res.plan.meta.metrics["terminal_error"] == pytest.approx(
+        float(np.linalg.norm(res.plan.positions[-1] - goal, axis=-1).max()), rel=1e-6)
 
 
 def test_plan_metrics_report_start_and_kinematic_error():
@@ -66,14 +74,15 @@ def test_plan_metrics_report_start_and_kinematic_error():
     assert abs(m["start_error"] - 0.01 * np.sqrt(2)) < 1e-9
 
 
-def test_pinn_plan_reports_its_boundary_and_kinematic_errors():
-    res = plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
-                        n_times=51)
+def test_pinn_plan_reports_its_boundary_and_kinematic_errors(pinn_plan):
+    res = pinn_plan
     m = res.plan.meta.metrics
     x0 = res.plan.positions[0]
     assert m["start_error"] == pytest.approx(
         float(np.linalg.norm(x0 - make_scenario("single_obstacle").starts, axis=-1).max()))
-    assert m["start_error"] > 0 and m["kinematic_error"] > 0  # penalty only: not exact
+    speed = np.gradient(res.plan.positions, res.plan.times, axis=0, edge_order=2)
+    assert m["kinematic_error"] == pytest.approx(
+        float(np.linalg.norm(speed - res.plan.velocities, axis=-1).max()), rel=1e-6)
 
 
 @pytest.mark.slow
@@ -87,5 +96,5 @@ def test_pinn_room_swap_8_fast_preset_connects_and_respects_lower_bound():
     m = res.plan.meta.metrics
     assert m["start_error"] < 5e-3 and m["terminal_error"] < 5e-3
     assert m["start_velocity_error"] < 5e-3 and m["terminal_velocity_error"] < 5e-3
-    assert m["kinematic_error"] < 0.1
+    assert m["kinematic_error"] < 0.08  # measured 0.063 (docs/planner.md); the failure 0.14
     assert m["cost"] >= 0.072 * 0.97

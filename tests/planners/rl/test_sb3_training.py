@@ -287,3 +287,57 @@ def test_examples_run_in_quick_mode(example, tmp_path, capsys):
     assert main(["--quick", "--out", str(tmp_path)]) == 0
     assert "success" in capsys.readouterr().out
     assert os.path.exists(tmp_path / "training_curve.png")
+
+
+# ------------------------------------------- evaluation matches training
+def test_evaluation_normalises_as_training_did(ppo_run):
+    """The loaded policy acts on (obs - mean) / sqrt(var + eps), clipped, with the run's
+    frozen statistics: the same network input as during training."""
+    import pickle
+
+    out, _ = ppo_run
+    policy = load_policy(out)
+    with open(os.path.join(out, "vecnormalize.pkl"), "rb") as f:
+        norm = pickle.load(f)
+    rms = norm.obs_rms
+    assert not np.allclose(rms.mean, 0.0)  # training moved the statistics
+    env = DroneSwarmEnv("single_obstacle")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        joint = obs["drone_0"]
+        x = np.clip((joint - rms.mean) / np.sqrt(rms.var + norm.epsilon), -norm.clip_obs,
+                    norm.clip_obs).astype(np.float32)
+        expected, _ = policy.model.predict(x[None], deterministic=True)
+        np.testing.assert_allclose(policy.predict(joint)[0], expected[0], rtol=1e-6)
+        obs = env.step(policy(obs))[0]
+
+
+def test_evaluation_scales_actions_as_the_training_environment(ppo_run):
+    """The dict call returns clip(predict) * max_acceleration: with a maximum of 2.5 the
+    physical action is 2.5 times the network's, as the training adapter applies it."""
+    policy = load_policy(ppo_run[0])
+    policy.scenario = policy.scenario.replace(max_acceleration=2.5)
+    env = DroneSwarmEnv(policy.scenario)
+    obs, _ = env.reset(seed=1)
+    a = policy.predict(obs["drone_0"])[0]
+    np.testing.assert_allclose(policy(obs)["drone_0"], 2.5 * np.clip(a, -1, 1), rtol=1e-6)
+
+
+def test_training_dt_and_evaluation_dt_give_the_network_the_same_observations(ppo_run):
+    """Training steps T / 50, evaluation T / 200: the observation (time left as a fraction
+    of T, positions, velocities) depends on the time reached, not on the step, so a held
+    action gives equal observations at equal times (k = 0: RK4 is exact)."""
+    _, run = ppo_run
+    assert run["env_kwargs"]["dt"] == pytest.approx(10.0 / 50)
+    assert EvaluationConfig().dt is None  # the environment's T / 200
+    coarse, fine = DroneSwarmEnv("single_obstacle", dt=0.2), DroneSwarmEnv("single_obstacle")
+    assert fine.dt == pytest.approx(10.0 / 200)
+    coarse.reset(seed=0)
+    fine.reset(seed=0)
+    u = {"drone_0": np.array([0.3, -0.2], np.float32)}
+    for _ in range(3):
+        a = coarse.step(u)[0]["drone_0"]
+        for _ in range(4):
+            b = fine.step(u)[0]["drone_0"]
+        np.testing.assert_allclose(a, b, atol=1e-6)
+    assert a[6] == pytest.approx(1 - 0.6 / 10.0)
