@@ -9,6 +9,11 @@ is left out): ``format`` ("tsymp-plan"), ``schema_version`` (1), the full
 ``metrics``, ``margin`` (the radius inflation the plan was computed with), ``eps``
 and ``l`` (the final penalty of a network planner), ``seed``,
 ``warmup_velocities`` and ``rounds`` (the IPOPT baseline's lazy-constraint rounds).
+
+A TSympOCNet plan may also carry its network's parameters as plain arrays named
+``params.K``, ``params.b``, ``params.mlp.weights.i``, ``params.mlp.biases.i``
+(``save_plan(plan, path, params=...)``; :func:`load_plan_params` reads them), so that a
+re-planner can warm-start from a saved plan. :func:`load_plan` ignores them.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from tsymp_env.atomic_io import write_npz
 from tsymp_env.scenario import Scenario
 
 __all__ = ["METRIC_KEYS", "PLAN_FORMAT", "PLAN_SCHEMA_VERSION", "Plan", "PlanMeta", "load_plan",
-           "save_plan", "validate_plan"]
+           "load_plan_params", "save_plan", "validate_plan"]
 
 PLAN_FORMAT = "tsymp-plan"
 PLAN_SCHEMA_VERSION = 1
@@ -248,11 +253,49 @@ def validate_plan(plan: Plan, source: str = "plan") -> Plan:
     return Plan(**arrays, meta=meta)
 
 
-def save_plan(plan: Plan, path: str | os.PathLike[str]) -> None:
-    """Validates `plan` and writes it to `path` (``.npz``, atomically, no pickle)."""
+def save_plan(plan: Plan, path: str | os.PathLike[str], *, params: Any = None) -> None:
+    """Validates `plan` and writes it to `path` (``.npz``, atomically, no pickle).
+
+    Args:
+        plan: The plan.
+        path: The ``.npz`` file.
+        params: A TSympOCNet's network parameters to store with it (None: none).
+
+    Raises:
+        TypeError: If `params` is not a TSympOCNet's parameters.
+    """
+    from planners.tsympocnet.checkpoint import params_to_arrays
+
     plan = validate_plan(plan, os.fspath(path))
+    extra = {} if params is None else params_to_arrays(params)
     write_npz(path, meta=np.array(json.dumps(plan.meta.to_dict())),
-              **{k: getattr(plan, k) for k in _ARRAYS})
+              **{k: getattr(plan, k) for k in _ARRAYS}, **extra)
+
+
+def load_plan_params(path: str | os.PathLike[str]) -> Any:
+    """The network parameters stored in a ``plan.npz``, or None if it holds none.
+
+    Raises:
+        ValueError: If the file cannot be read or its ``params.*`` arrays do not form a
+            TSympOCNet's parameters.
+    """
+    from planners.tsympocnet.checkpoint import PARAMS_PREFIX, params_from_arrays
+
+    path = os.fspath(path)
+    try:
+        data = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
+        raise _fail(path, f"cannot read as .npz: {err}") from err
+    with data:
+        names = [k for k in data.files if k.startswith(PARAMS_PREFIX)]
+        if not names:
+            return None
+        try:
+            arrays = {k: data[k] for k in names}
+        except ValueError as err:
+            raise _fail(path, "a `params.*` entry is an object array (pickled data is not "
+                              "loaded)") from err
+    return params_from_arrays(arrays, path)
 
 
 def load_plan(path: str | os.PathLike[str]) -> Plan:
@@ -269,7 +312,7 @@ def load_plan(path: str | os.PathLike[str]) -> Plan:
     except (OSError, ValueError, zipfile.BadZipFile) as err:
         raise _fail(path, f"cannot read as .npz: {err}") from err
     with data:
-        keys = set(data.files)
+        keys = {k for k in data.files if not k.startswith("params.")}  # load_plan_params's
         if keys != {*_ARRAYS, "meta"}:
             raise _fail(path, f"keys must be {sorted({*_ARRAYS, 'meta'})}, got {sorted(keys)}")
         arrays = {}

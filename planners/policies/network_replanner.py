@@ -62,46 +62,67 @@ def restrict_params(params: network.TLSympNetParams, keep: Any, n_agents: int,
 
 
 class TSympOCNetReplanner:
-    """Re-plans with `steps` Adam steps from the previous network parameters.
+    """Re-plans with a few Adam steps from the previous network parameters.
 
     Args:
         scenario: The scenario of the first plan (its horizon is the network's clock).
-        config: The first plan's network config (sizes, activation, dtype, penalty).
-        eps: Penalty weight of the re-plans (the first plan's final one).
-        l: Penalty width of the re-plans.
-        steps: Adam steps per re-plan.
-        learning_rate: Adam's learning rate per re-plan.
+        config: The re-plans' config: the first plan's network (sizes, activation, dtype,
+            time samples, penalty kind) with one stage of ``adam_steps`` steps (the
+            budget) at ``learning_rate`` and the penalty ``eps0``, ``l0`` (the first
+            plan's final ones); what :func:`planners.policies.make_replanner` builds.
         margin: Radius inflation of the constraints (the first plan's).
         seed: PRNG seed of the time samples.
         n_out: Points of each re-plan's uniform time grid.
         extra_obstacles: Room for obstacles beyond the scenario's own, per kind, before
             the program has to be recompiled.
+        prepare_failures: :meth:`prepare` also compiles the programs of up to this many
+            fewer drones (disabled drones leave the re-plans), so that no re-plan after
+            a failure waits for a compilation.
 
     Raises:
-        ValueError: On a bad budget, rate or size.
+        TypeError: If `config` is not a TSympOCNetConfig.
+        ValueError: On a bad margin, seed or size.
     """
 
-    def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, eps: float, l: float,
-                 steps: int = 100, learning_rate: float = 3e-3, margin: float = 0.0,
-                 seed: int = 0, n_out: int = 201, extra_obstacles: int = 4):
+    def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, margin: float = 0.0,
+                 seed: int = 0, n_out: int = 201, extra_obstacles: int = 4,
+                 prepare_failures: int = 1):
         if not isinstance(config, TSympOCNetConfig):
             raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
         self.scenario, self.config = scenario, config
-        self.eps = check_float("eps", eps, minimum=0, exclusive=True)
-        self.l = check_float("l", l, minimum=0, exclusive=True)
-        self.steps = check_int("steps", steps, minimum=1)
-        self.learning_rate = check_float("learning_rate", learning_rate, minimum=0,
-                                         exclusive=True)
         self.margin = check_float("margin", margin, minimum=0)
         self.seed = check_int("seed", seed, minimum=0)
         self.n_out = check_int("n_out", n_out, minimum=3)
         extra = check_int("extra_obstacles", extra_obstacles, minimum=0)
+        self.prepare_failures = check_int("prepare_failures", prepare_failures, minimum=0)
         g = scenario.geometry()
         self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra,
                                          g.segment_half_widths.shape[0] + extra,
                                          g.box_lows.shape[0] + extra)
         self._programs: dict[tuple[int, ObstacleCapacity], ReplanProgram] = {}
         self.calls = 0
+
+    @property
+    def steps(self) -> int:
+        """Adam steps per re-plan."""
+        return self.config.adam_steps
+
+    def prepare(self, scenario: Scenario, warm_start: Any = None) -> None:
+        """Compiles the re-plan programs ahead (all drones, and up to `prepare_failures` fewer).
+
+        Runs one re-plan of `scenario` (and of its first M - j drones) from `warm_start`;
+        the results are dropped and the call counter is left as it was.
+        """
+        calls, m = self.calls, scenario.n_agents
+        for j in range(min(self.prepare_failures, m - 1) + 1):
+            keep = np.arange(m - j)
+            sub = scenario if j == 0 else scenario.replace(
+                starts=scenario.starts[keep], goals=scenario.goals[keep],
+                start_velocities=scenario.start_velocities[keep],
+                goal_velocities=scenario.goal_velocities[keep])
+            warm = warm_start if j == 0 else self.restrict_warm_start(warm_start, keep, m)
+            self.plan(sub, warm)
+        self.calls = calls
 
     def _precision(self) -> contextlib.AbstractContextManager[Any]:
         return (jax.enable_x64(True) if self.config.dtype == "float64"
@@ -120,8 +141,9 @@ class TSympOCNetReplanner:
                                start_velocities=s.start_velocities[:n_agents],
                                goal_velocities=s.goal_velocities[:n_agents])
             self._programs[key] = ReplanProgram(
-                family, self.config, steps=self.steps, learning_rate=self.learning_rate,
-                margin=self.margin, n_out=self.n_out, full_horizon=s.horizon)
+                family, self.config, steps=self.config.adam_steps,
+                learning_rate=self.config.learning_rate, margin=self.margin, n_out=self.n_out,
+                full_horizon=s.horizon)
         return self._programs[key]
 
     @property
@@ -177,8 +199,8 @@ class TSympOCNetReplanner:
             program = self.program(m)
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), self.calls)
             self.calls += 1
-            out = program.run(params, program.inputs(scenario, self.capacity, self.eps, self.l,
-                                                     key))
+            out = program.run(params, program.inputs(scenario, self.capacity, self.config.eps0,
+                                                     self.config.l0, key))
             x, p = np.asarray(out.x, np.float64), np.asarray(out.p, np.float64)
             loss = float(out.loss)
         k = self.n_out
@@ -188,9 +210,9 @@ class TSympOCNetReplanner:
         times = np.linspace(0.0, scenario.horizon, k)
         finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
         meta = PlanMeta(scenario=scenario.to_dict(), planner="tsympocnet",
-                        config=self.config.to_dict(), margin=self.margin, eps=self.eps,
-                        l=self.l, seed=self.seed,
-                        metrics={"hamiltonian_residual": loss, "steps": self.steps,
+                        config=self.config.to_dict(), margin=self.margin,
+                        eps=self.config.eps0, l=self.config.l0, seed=self.seed,
+                        metrics={"hamiltonian_residual": loss, "steps": self.config.adam_steps,
                                  "converged": finite and np.isfinite(loss),
                                  "runtime_s": time.perf_counter() - start})
         if not finite:

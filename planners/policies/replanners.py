@@ -3,18 +3,20 @@
 :func:`make_replanner` returns ``(planner, warm_start)`` for
 :class:`planners.policies.ReplanningPolicy`:
 
-- ``"tsympocnet"``: :class:`planners.pipeline.TSympOCNetPlanner` with the plan's own
-  network config cut to one stage of `steps` Adam steps (no L-BFGS, no warm-up) at
-  the plan's final (eps, l), and the plan's margin. It warm-starts from network
-  parameters: pass `params` (``PlanResult.params`` of :func:`planners.pipeline.plan_scenario`);
-  ``plan.npz`` does not hold them, so without `params` the first re-plan starts
-  from the untrained network.
+- ``"tsympocnet"``: :class:`planners.policies.network_replanner.TSympOCNetReplanner`,
+  the plan's own network config cut to one stage of `steps` Adam steps (no L-BFGS, no
+  warm-up) at the plan's final (eps, l), with the plan's margin: one compiled program
+  for every re-plan (:mod:`planners.policies.replan_program`). It warm-starts from
+  network parameters: pass `params` (``PlanResult.params`` of
+  :func:`planners.pipeline.plan_scenario`, or :func:`planners.plan.load_plan_params` of a
+  ``plan.npz`` saved with them); without them the first re-plan starts from the
+  untrained network.
 - ``"ipopt"``: :class:`planners.baselines.collocation.CollocationPlanner` (direct multiple
   shooting, CasADi + IPOPT, extra ``ipopt``) with the plan's margin, warm-started
   from the plan itself and then from each previous solution. About a second per
   re-plan of 8 drones on this machine.
 
-Both are made by :func:`planners.registry.make_planner`; :data:`REPLANNERS` lists the
+IPOPT's is made by :func:`planners.registry.make_planner`; :data:`REPLANNERS` lists the
 registry's methods that can re-plan.
 """
 
@@ -27,7 +29,11 @@ from planners.plan import Plan
 from planners.registry import PLANNERS, make_planner
 from tsymp_env.checks import check_choice, check_int
 
-__all__ = ["REPLANNERS", "make_replanner"]
+__all__ = ["REPLANNERS", "REPLAN_LEARNING_RATE", "REPLAN_STEPS", "make_replanner"]
+
+#: TSympOCNet re-plans: Adam steps and learning rate per re-plan (docs/policies.md).
+REPLAN_STEPS = 100
+REPLAN_LEARNING_RATE = 3e-3
 
 
 def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
@@ -38,8 +44,9 @@ def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
     return planner, plan
 
 
-def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
-                ) -> tuple[Any, Any]:
+def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int,
+                learning_rate: float | None, **_: Any) -> tuple[Any, Any]:
+    from planners.policies.network_replanner import TSympOCNetReplanner
     from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import default_preset, preset
 
@@ -51,11 +58,12 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, **_: Any
     final_eps, final_l = base.schedule()[-1]
     eps = float(final_eps if meta.eps is None else meta.eps)
     l = float(final_l if meta.l is None else meta.l)
+    lr = REPLAN_LEARNING_RATE if learning_rate is None else learning_rate
     config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,
-                          l0=l, chunk=min(base.chunk, steps))
-    # No flight per re-plan: the re-planning policy tracks each plan in the episode itself.
-    return make_planner("tsympocnet", config=config, seed=seed, margin=plan.margin,
-                        fly=False), params
+                          l0=l, chunk=min(base.chunk, steps), learning_rate=lr, lr_decay=1.0)
+    # One compiled program for every re-plan; no verification or flight per re-plan
+    # (the re-planning policy checks the planned clearance and tracks each plan itself).
+    return TSympOCNetReplanner(plan.scenario, config, margin=plan.margin, seed=seed), params
 
 
 # How each registered method re-plans from a plan (the registry's names only).
@@ -64,9 +72,9 @@ _SETUPS: dict[str, Callable[..., tuple[Any, Any]]] = {"tsympocnet": _tsympocnet,
 REPLANNERS = tuple(name for name in PLANNERS if name in _SETUPS)
 
 
-def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int = 50,
-                   time_limit: float | None = 30.0, params: Any = None,
-                   seed: int = 0) -> tuple[Any, Any]:
+def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_intervals: int = 50,
+                   time_limit: float | None = 30.0, params: Any = None, seed: int = 0,
+                   learning_rate: float | None = None) -> tuple[Any, Any]:
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
@@ -75,12 +83,15 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = 300, n_intervals: int 
         steps: TSympOCNet: Adam steps per re-plan (the small budget).
         n_intervals: IPOPT: shooting intervals over the remaining horizon.
         time_limit: IPOPT: wall-clock limit per re-plan in seconds.
-        params: TSympOCNet: network parameters of `plan` (the warm start).
+        params: TSympOCNet: network parameters of `plan` (the warm start; see
+            :func:`planners.plan.load_plan_params`).
         seed: TSympOCNet: PRNG seed.
+        learning_rate: TSympOCNet: Adam's rate per re-plan (default
+            :data:`REPLAN_LEARNING_RATE`).
 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.
     """
     check_choice("kind", kind, REPLANNERS)
     return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
-                         params=params, seed=seed)
+                         params=params, seed=seed, learning_rate=learning_rate)

@@ -1,9 +1,10 @@
-"""Re-planning: re-solve from the observed state over the remaining horizon, track in between."""
+"""Re-planning: re-solve from the current state over the remaining horizon, track in between."""
 
 from __future__ import annotations
 
+import math
 import time
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -15,38 +16,112 @@ from tsymp_env.checks import check_int
 from tsymp_env.metrics import clearance_minima
 from tsymp_env.scenario import Scenario
 
-__all__ = ["ReplanningPolicy"]
+__all__ = ["ReplanningPolicy", "restrict_warm_start"]
+
+
+class _Pending(NamedTuple):
+    """A re-plan computed from the state at `step`, flown from `switch_step` on."""
+
+    step: int
+    switch_step: int
+    tracker: _Tracker
+    warm_start: Any
+    live: np.ndarray
+
+
+def _world_of(env: Any) -> Any:
+    """The ``world()`` method of `env` or of the environment it wraps (None if it has none)."""
+    for _ in range(8):
+        if callable(getattr(env, "world", None)):
+            return env.world
+        inner = next((getattr(env, a) for a in ("par_env", "env", "unwrapped")
+                      if getattr(env, a, None) not in (None, env)), None)
+        if inner is None:
+            return None
+        env = inner
+    return None
+
+
+def restrict_warm_start(planner: Any, warm_start: Any, keep: np.ndarray, n_agents: int,
+                        dim: int) -> Any:
+    """The warm start of `n_agents` drones cut to the drones `keep` (indices, in order).
+
+    The planner's own ``restrict_warm_start`` if it has one (network parameters); a
+    :class:`Plan` or a warm start with ``states`` (K, 2 M dim) and ``controls``
+    (K', M dim) (the IPOPT baseline's) by selecting the drones' columns; None otherwise
+    (the planner then starts from its own guess).
+    """
+    if warm_start is None:
+        return None
+    own = getattr(planner, "restrict_warm_start", None)
+    if callable(own):
+        return own(warm_start, keep, n_agents)
+    if isinstance(warm_start, Plan):
+        return warm_start._replace(positions=warm_start.positions[:, keep],
+                                   velocities=warm_start.velocities[:, keep],
+                                   controls=warm_start.controls[:, keep],
+                                   costates=warm_start.costates[:, keep])
+    states, controls = getattr(warm_start, "states", None), getattr(warm_start, "controls", None)
+    if states is not None and controls is not None and hasattr(warm_start, "_replace"):
+        cols = (np.arange(n_agents * dim).reshape(n_agents, dim)[keep]).ravel()
+        return warm_start._replace(states=np.asarray(states)[:, np.concatenate(
+            [cols, cols + n_agents * dim])], controls=np.asarray(controls)[:, cols])
+    return None
 
 
 class ReplanningPolicy(_PolicyBase):
     """Re-solves from the current state over the remaining horizon; tracks in between.
 
-    Every `every` steps, or as soon as the largest position error from the current
-    plan exceeds `error_threshold`, the policy builds the scenario "from the
-    observed state to the goals in the remaining time T - t", calls
-    ``planner.plan(scenario, warm_start)`` with the warm start the previous call
-    returned (give the planner a small step budget), shifts the new plan to
-    absolute time, and tracks it with a fresh LQR (`PlanTrackingPolicy`'s gains).
-    A re-plan that cannot be made (the observed state overlaps, the planner
-    raises), that the planner reports as not converged (``plan.meta.metric("converged")``
-    False, as IPOPT does when a perturbed start violates the inflated constraints),
-    or whose planned path comes closer than `min_plan_clearance` to a collision
-    (true radius; a small budget may not finish the job) is counted in :attr:`stats`
-    and the current plan is kept.
+    Every `every` steps, as soon as the largest position error from the current plan
+    exceeds `error_threshold`, and, bound to an environment with events
+    (``env.world()``), as soon as an event changes the world (``world.version``), the
+    policy builds the scenario "from the current state to the current goals in the
+    remaining time T - t" (bound to such an environment: ``world.from_now()``, the
+    live drones with the obstacles present now and the disabled drones as obstacles),
+    calls ``planner.plan(scenario, warm_start)`` with the warm start the previous call
+    returned, and tracks the new plan with a fresh LQR (`PlanTrackingPolicy`'s gains).
+    Disabled drones get zero controls.
+
+    The world does not wait for a re-plan. With ``latency="measured"`` the wall-clock
+    time L of the re-plan started at step k (planner, checks and tracker) is measured
+    and the drones keep flying the previous plan until step k + ceil(L / dt), when the
+    new plan (made from the state at step k) takes over; a float fixes L instead (0.0:
+    the new plan flies at once), so a run is reproducible. One re-plan is computed at
+    a time: a re-plan due while another is pending starts once it has switched.
+
+    A re-plan that cannot be made (the state overlaps, the planner raises), that the
+    planner reports as not converged (``plan.meta.metric("converged")`` False, as IPOPT
+    does when a perturbed start violates the inflated constraints), or whose planned path
+    comes closer than `min_plan_clearance` to a collision (true radius) and no less
+    close than what is left of the current plan, is counted in :attr:`stats` and the
+    current plan is kept.
+
+    :attr:`stats` (per episode): ``replans``, ``replan_failures``, ``replan_rejected``,
+    ``replan_seconds``, ``failures`` (messages), ``event_replans``, and per re-plan
+    started, ``replan_latencies`` (seconds, as measured), ``replan_budgets`` (the
+    simulated time it had: `every` dt), ``replan_steps`` (the step it started from) and
+    ``replan_delays`` (steps flown on the previous plan). :attr:`latency_log` keeps every
+    re-plan's (latency, budget) since :meth:`bind`, across episodes.
 
     Args:
-        planner: Any object with ``plan(scenario, warm_start) -> (Plan, warm_start)``.
+        planner: Any object with ``plan(scenario, warm_start) -> (Plan, warm_start)``;
+            a ``prepare(scenario, warm_start)`` method, if it has one, runs at
+            :meth:`bind` (compiling ahead, so no re-plan's latency includes it).
         plan: The first plan (e.g. loaded from ``plan.npz``); planned on the first
             call when None.
         env: The environment (checked against the plan; dt and substeps are used).
+        scenario: The scenario to plan for when there is neither `plan` nor `env`.
         warm_start: Warm start for the first re-plan (e.g. the first plan's parameters).
         every: Re-plan every this many steps (>= 1).
         error_threshold: Also re-plan when the position error exceeds this (None: off).
         min_remaining_steps: No re-plan with fewer steps left than this.
         min_plan_clearance: Reject a re-plan whose least planned clearance (against the
-            true radius) is below this; None accepts every re-plan.
+            true radius) is below this and below the current plan's; None accepts every
+            re-plan.
+        latency: "measured" or a fixed latency in seconds >= 0 (see above).
         dt: As for `PlanTrackingPolicy` when no `env` is given.
         n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
+        sampling: How the plan is sampled on the step grid (`PlanTrackingPolicy`'s).
         **tracking: LQR weights of `PlanTrackingPolicy` (q_position, q_velocity, r,
             terminal_scale).
     """
@@ -54,8 +129,8 @@ class ReplanningPolicy(_PolicyBase):
     def __init__(self, planner: Planner, *, plan: Plan | None = None, env: Any = None,
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
-                 min_plan_clearance: float | None = 0.0, dt: float | None = None,
-                 n_substeps: int = 1, sampling: str = "midpoint",
+                 min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
+                 dt: float | None = None, n_substeps: int = 1, sampling: str = "midpoint",
                  **tracking: float):
         if not callable(getattr(planner, "plan", None)):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "
@@ -64,6 +139,11 @@ class ReplanningPolicy(_PolicyBase):
         if error_threshold is not None and not error_threshold > 0:
             raise ValueError(f"`error_threshold` must be > 0 or None, got {error_threshold!r}")
         min_remaining_steps = check_int("min_remaining_steps", min_remaining_steps, minimum=1)
+        if latency != "measured" and (isinstance(latency, bool | str)
+                                      or not isinstance(latency, int | float)
+                                      or not math.isfinite(latency) or latency < 0):
+            raise ValueError(f"`latency` must be 'measured' or a finite number of seconds >= 0, "
+                             f"got {latency!r}")
         base = plan.scenario if plan is not None else scenario
         if base is None:
             if env is None:
@@ -76,10 +156,13 @@ class ReplanningPolicy(_PolicyBase):
         self.planner, self.every, self.error_threshold = planner, every, error_threshold
         self.min_remaining_steps, self.sampling = min_remaining_steps, sampling
         self.min_plan_clearance = min_plan_clearance
+        self.latency = latency if latency == "measured" else float(latency)
         self.weights = {**defaults, **{k: float(v) for k, v in tracking.items()}}
         self.initial_plan, self.initial_warm_start = plan, warm_start
         self._configure(base, env, dt, n_substeps, 0.0 if plan is None else plan.margin)
         self._first: _Tracker | None = None
+        self._world = None if env is None else _world_of(env)
+        self.latency_log: list[dict[str, float]] = []
         self.reset()
 
     def bind(self, env: Any) -> ReplanningPolicy:
@@ -94,52 +177,115 @@ class ReplanningPolicy(_PolicyBase):
             self._first = None
         self.scenario, self.dt, self.n_steps = spec.scenario, spec.dt, spec.n_steps
         self.n_substeps = spec.n_substeps
+        self._world = _world_of(env)
+        prepare = getattr(self.planner, "prepare", None)
+        if callable(prepare):
+            prepare(self.scenario, self.initial_warm_start)
+        self.latency_log = []
         self.reset()
         return self
 
     def reset(self) -> None:
         """Back to the first plan and warm start (call at an episode's start)."""
+        m = self.scenario.n_agents
         self.tracker = self._first
         self.warm_start = self.initial_warm_start
+        self.warm_agents = np.arange(m)  # the drones the warm start is for
+        self.live = np.ones(m, bool)  # the drones the current plan flies
+        self.pending: _Pending | None = None
+        self.version = 0
         self.last_plan_step: int | None = None if self._first is None else 0
         self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
-                                      "replan_seconds": 0.0, "failures": []}
+                                      "replan_seconds": 0.0, "failures": [],
+                                      "event_replans": 0, "replan_latencies": [],
+                                      "replan_budgets": [], "replan_steps": [],
+                                      "replan_delays": []}
 
     def _track(self, plan: Plan, k0: int) -> _Tracker:
         return make_tracker(plan, self.scenario, self.dt, k0, self.n_steps, self.n_substeps,
                             self.sampling, self.weights)
 
-    def _replan(self, positions: np.ndarray, velocities: np.ndarray, k: int) -> bool:
-        s, t = self.scenario, k * self.dt
-        try:
-            sub = s.replace(name=f"{s.name}_from_step_{k}", starts=positions,
-                            start_velocities=velocities, horizon=s.horizon - t)
-        except ValueError as err:  # the observed state overlaps: keep the current plan
-            self._failed(k, err)
-            return False
+    def _subproblem(self, world: Any, positions: np.ndarray, velocities: np.ndarray,
+                    k: int) -> tuple[Scenario, np.ndarray]:
+        """The re-plan's scenario and the drones it plans for (a bool mask over all)."""
+        s = self.scenario
+        if world is not None:
+            return world.from_now(name=f"{s.name}_from_step_{k}"), np.asarray(world.live, bool)
+        sub = s.replace(name=f"{s.name}_from_step_{k}", starts=positions,
+                        start_velocities=velocities, horizon=s.horizon - k * self.dt)
+        return sub, np.ones(s.n_agents, bool)
+
+    def _full_plan(self, plan: Plan, live: np.ndarray, positions: np.ndarray, t: float) -> Plan:
+        """The plan of the live drones as a plan of every drone (the others hold still)."""
+        times = np.asarray(plan.times, np.float64) + t
+        if live.all():
+            return plan._replace(times=times)
+        k, (m, d) = len(times), positions.shape
+        full = {name: np.zeros((k, m, d * (2 if name == "costates" else 1)))
+                for name in ("positions", "velocities", "controls", "costates")}
+        full["positions"][:] = np.nan_to_num(positions)
+        for name, arrays in full.items():
+            arrays[:, live] = np.asarray(getattr(plan, name))
+        return plan._replace(times=times, **full)
+
+    def _least_clearance(self, sub: Scenario, positions: np.ndarray) -> float:
+        least = clearance_minima(sub, positions)["min_clearance"]
+        return math.inf if least is None else float(least)
+
+    def _replan(self, world: Any, positions: np.ndarray, velocities: np.ndarray, k: int,
+                event: bool) -> None:
         start = time.perf_counter()
         try:
-            plan, warm = self.planner.plan(sub, self.warm_start)
+            sub, live = self._subproblem(world, positions, velocities, k)
+        except ValueError as err:  # no time left, or the state overlaps: keep the current plan
+            self._failed(k, err)
+            return
+        agents = np.flatnonzero(live)
+        warm = self.warm_start
+        if not np.array_equal(agents, self.warm_agents):
+            keep = np.searchsorted(self.warm_agents, agents)
+            warm = restrict_warm_start(self.planner, warm, keep, len(self.warm_agents),
+                                       self.scenario.dim)
+        try:
+            plan, warm = self.planner.plan(sub, warm)
             if plan.meta.metric("converged") is False:
                 self.stats["replan_rejected"] += 1
                 raise ValueError(f"re-plan rejected: the planner did not converge (status "
                                  f"{plan.meta.metric('status')!r})")
             if self.min_plan_clearance is not None:
-                least = clearance_minima(s, np.asarray(plan.positions))["min_clearance"]
-                if least is not None and least < self.min_plan_clearance:
-                    self.stats["replan_rejected"] += 1
-                    raise ValueError(f"re-plan rejected: its least clearance {least:.4g} is "
-                                     f"below min_plan_clearance = {self.min_plan_clearance}")
-            shifted = plan._replace(times=np.asarray(plan.times, np.float64) + t)
-            tracker = self._track(shifted, k)
+                least = self._least_clearance(sub, np.asarray(plan.positions))
+                if least < self.min_plan_clearance:
+                    j = int(np.clip(k - self.tracker.k0, 0, self.tracker.reference.n_steps))
+                    now = self._least_clearance(sub, self.tracker.reference.positions[j:, live])
+                    if least <= now:
+                        self.stats["replan_rejected"] += 1
+                        raise ValueError(f"re-plan rejected: its least clearance {least:.4g} is "
+                                         f"below min_plan_clearance = {self.min_plan_clearance}")
+            t = k * self.dt
+            tracker = self._track(self._full_plan(plan, live, positions, t), k)
         except (ValueError, RuntimeError, FloatingPointError) as err:
             self._failed(k, err)
-            return False
+            return
         finally:
-            self.stats["replan_seconds"] += time.perf_counter() - start
-        self.tracker, self.warm_start, self.last_plan_step = tracker, warm, k
+            seconds = time.perf_counter() - start
+            self.stats["replan_seconds"] += seconds
+        latency = seconds if self.latency == "measured" else self.latency
+        delay = int(math.ceil(latency / self.dt - 1e-9))
+        budget = self.every * self.dt
+        for name, value in (("replan_latencies", latency), ("replan_budgets", budget),
+                            ("replan_steps", k), ("replan_delays", delay)):
+            self.stats[name].append(value)
+        self.latency_log.append({"latency": latency, "budget": budget, "event": event})
         self.stats["replans"] += 1
-        return True
+        self.stats["event_replans"] += int(event)
+        self.last_plan_step, self.warm_agents = k, agents
+        self.pending = _Pending(k, k + delay, tracker, warm, live)
+
+    def _switch(self, k: int) -> None:
+        """Flies the pending plan once its latency has passed."""
+        if self.pending is not None and k >= self.pending.switch_step:
+            p, self.pending = self.pending, None
+            self.tracker, self.warm_start, self.live = p.tracker, p.warm_start, p.live
 
     def _failed(self, k: int, err: Exception) -> None:
         self.stats["replan_failures"] += 1
@@ -147,24 +293,56 @@ class ReplanningPolicy(_PolicyBase):
         if self.last_plan_step is not None:
             self.last_plan_step = k  # try again `every` steps later, not at every step
 
+    def _first_plan(self, positions: np.ndarray, velocities: np.ndarray, k: int) -> None:
+        if self.initial_plan is not None:
+            self._first = self._track(self.initial_plan, 0)
+            self.tracker, self.last_plan_step = self._first, 0
+            return
+        world = self._world() if self._world is not None else None
+        self.tracker = self._track(_hold(self.scenario, positions), k)
+        self._replan(world, positions, velocities, k, event=False)
+        if self.pending is None:
+            raise RuntimeError(f"the first plan failed: {self.stats['failures'][-1]}")
+        self.pending = self.pending._replace(switch_step=k)  # nothing flies before it
+        self._switch(k)
+
     def act(self, positions: np.ndarray, velocities: np.ndarray, t: float) -> np.ndarray:
         k = self._step_index(t)
         if k == 0 and self.last_plan_step not in (None, 0):
             self.reset()  # a new episode
         if self.tracker is None:
-            if self.initial_plan is not None:
-                self._first = self._track(self.initial_plan, 0)
-                self.tracker, self.last_plan_step = self._first, 0
-            elif not self._replan(positions, velocities, k):
-                raise RuntimeError(f"the first plan failed: {self.stats['failures'][-1]}")
-        due = k - self.last_plan_step >= self.every
+            self._first_plan(positions, velocities, k)
+        self._switch(k)
+        world = self._world() if self._world is not None else None
+        event = world is not None and world.version != self.version
+        due = event or k - self.last_plan_step >= self.every
         if (not due and self.error_threshold is not None
                 and k > self.last_plan_step):
             due = self.tracker.position_error(positions, k) > self.error_threshold
-        if due and self.n_steps - k >= self.min_remaining_steps and k > self.last_plan_step:
-            # An agent missing from the observations is assumed on its plan.
-            j = int(np.clip(k - self.tracker.k0, 0, self.tracker.reference.n_steps))
-            w = np.where(np.isnan(positions), self.tracker.reference.positions[j], positions)
-            v = np.where(np.isnan(velocities), self.tracker.reference.velocities[j], velocities)
-            self._replan(w, v, k)
-        return self.tracker.control(positions, velocities, k)
+        if (due and self.pending is None and self.n_steps - k >= self.min_remaining_steps
+                and (event or k > self.last_plan_step)):
+            if world is not None:
+                self.version = world.version
+                w, v = np.asarray(world.positions), np.asarray(world.velocities)
+            else:  # an agent missing from the observations is assumed on its plan
+                j = int(np.clip(k - self.tracker.k0, 0, self.tracker.reference.n_steps))
+                w = np.where(np.isnan(positions), self.tracker.reference.positions[j], positions)
+                v = np.where(np.isnan(velocities), self.tracker.reference.velocities[j],
+                             velocities)
+            self._replan(world, w, v, k, event)
+            self._switch(k)
+        u = self.tracker.control(positions, velocities, k)
+        u[~self.live] = 0.0
+        return u
+
+
+def _hold(scenario: Scenario, positions: np.ndarray) -> Plan:
+    """A plan that holds every drone where it is (what flies before a first plan exists)."""
+    from planners.plan import PlanMeta
+
+    m, d = positions.shape
+    times = np.array([0.0, scenario.horizon])
+    w = np.broadcast_to(np.nan_to_num(positions), (2, m, d)).copy()
+    zero = np.zeros((2, m, d))
+    return Plan(times, w, zero, zero, np.zeros((2, m, 2 * d)),
+                PlanMeta(scenario=scenario.to_dict(), planner="hold"))

@@ -9,6 +9,11 @@ gets a template state (built from the same config) and checks that every leaf's
 shape and dtype match, so a checkpoint of another config or scenario is rejected
 with a message instead of being misread. Files are written atomically
 (:func:`tsymp_env.atomic_io.write_npz`), so an interrupted save never leaves a broken file.
+
+:func:`params_to_arrays` and :func:`params_from_arrays` write a TL-SympNet's parameters
+as plain named arrays (``params.K``, ``params.b``, ``params.mlp.weights.0``, ...,
+``params.mlp.biases.0``, ...) and read them back with their shapes checked: the form in
+which ``plan.npz`` carries the network of a plan (:func:`planners.plan.save_plan`).
 """
 
 from __future__ import annotations
@@ -23,11 +28,13 @@ import numpy as np
 
 from tsymp_env.atomic_io import write_npz
 
-__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "load_checkpoint", "save_checkpoint"]
+__all__ = ["CHECKPOINT_FORMAT", "CHECKPOINT_VERSION", "PARAMS_PREFIX", "load_checkpoint",
+           "params_from_arrays", "params_to_arrays", "save_checkpoint"]
 
 CHECKPOINT_FORMAT = "tsymp-checkpoint"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.npz"
+PARAMS_PREFIX = "params."
 
 
 def _fail(path: str, message: str) -> ValueError:
@@ -100,3 +107,70 @@ def load_checkpoint(path: str | os.PathLike[str], template: Any) -> tuple[Any, d
                                   f"(different config or scenario?)")
             leaves.append(jax.numpy.asarray(arr))
     return jax.tree_util.tree_unflatten(treedef, leaves), meta
+
+
+def params_to_arrays(params: Any) -> dict[str, np.ndarray]:
+    """A TL-SympNet's parameters as named plain arrays (``params.K``, ``params.mlp.weights.0``).
+
+    Raises:
+        TypeError: If `params` is not a :class:`planners.tsympocnet.network.TLSympNetParams`.
+    """
+    from planners.tsympocnet.network import TLSympNetParams
+
+    if not isinstance(params, TLSympNetParams):
+        raise TypeError(f"`params` must be TLSympNetParams (a TSympOCNet's), got "
+                        f"{type(params).__name__}")
+    p = PARAMS_PREFIX
+    out = {f"{p}K": np.asarray(params.K), f"{p}b": np.asarray(params.b)}
+    for kind in ("weights", "biases"):
+        for i, leaf in enumerate(getattr(params.mlp, kind)):
+            out[f"{p}mlp.{kind}.{i}"] = np.asarray(leaf)
+    return out
+
+
+def params_from_arrays(arrays: dict[str, np.ndarray], source: str = "params") -> Any:
+    """The TL-SympNet parameters of :func:`params_to_arrays`'s arrays, shapes checked.
+
+    Args:
+        arrays: The ``params.*`` arrays (other keys are ignored).
+        source: Named in error messages (e.g. the file).
+
+    Raises:
+        ValueError: If an array is missing, extra, not a finite float array, or its shape
+            does not fit the network's layout.
+    """
+    from planners.tsympocnet.network import MLPParams, TLSympNetParams
+
+    def fail(message: str) -> ValueError:
+        return ValueError(f"{source}: not usable network parameters: {message}")
+
+    p = PARAMS_PREFIX
+    names = sorted(k for k in arrays if k.startswith(p))
+    layers = sum(1 for k in names if k.startswith(f"{p}mlp.weights."))
+    expected = sorted([f"{p}K", f"{p}b"] + [f"{p}mlp.{kind}.{i}" for kind in ("weights", "biases")
+                                            for i in range(layers)])
+    if names != expected or layers < 1:
+        raise fail(f"the arrays must be {expected or [p + 'K', p + 'b', '...']}, got {names}")
+    for name in names:
+        a = arrays[name]
+        if a.dtype.kind != "f" or not np.all(np.isfinite(a)):
+            raise fail(f"`{name}` must be a finite float array, got dtype {a.dtype}")
+    K, b = arrays[f"{p}K"], arrays[f"{p}b"]
+    if K.ndim != 3 or b.shape != K.shape[:2]:
+        raise fail(f"`{p}K` must have shape (modules, l, n) and `{p}b` (modules, l), got "
+                   f"{K.shape} and {b.shape}")
+    weights = [arrays[f"{p}mlp.weights.{i}"] for i in range(layers)]
+    biases = [arrays[f"{p}mlp.biases.{i}"] for i in range(layers)]
+    size = 1
+    for i, (w, bias) in enumerate(zip(weights, biases)):
+        if w.ndim != 3 or w.shape[:2] != (K.shape[0], size) or bias.shape != (K.shape[0],
+                                                                              w.shape[2]):
+            raise fail(f"layer {i} of the time MLPs has weights {w.shape} and biases "
+                       f"{bias.shape}; expected ({K.shape[0]}, {size}, S) and ({K.shape[0]}, S)")
+        size = w.shape[2]
+    if size != K.shape[1]:
+        raise fail(f"the time MLPs end with {size} outputs, `{p}K` has l = {K.shape[1]} rows")
+    as_jax = jax.numpy.asarray
+    return TLSympNetParams(K=as_jax(K), b=as_jax(b),
+                           mlp=MLPParams(tuple(as_jax(w) for w in weights),
+                                         tuple(as_jax(v) for v in biases)))
