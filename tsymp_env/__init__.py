@@ -12,6 +12,15 @@ registry (``gymnasium.make("tsymp/DroneSwarm-v0", scenario="maze")``).
 from tsymp_env.batch import BatchedDroneSwarm
 from tsymp_env.builtins import BUILTIN_SCENARIOS, make_scenario
 from tsymp_env.env import DroneSwarmEnv
+from tsymp_env.events import (
+    AddObstacle,
+    Disable,
+    Event,
+    SetGoal,
+    World,
+    event_from_dict,
+    load_events,
+)
 from tsymp_env.geometry import Geometry
 from tsymp_env.gym_env import DroneSwarmGymEnv
 from tsymp_env.options import EnvOptions
@@ -20,16 +29,23 @@ from tsymp_env.scenario import Box, Circle, Scenario, Segment, load_scenario, sa
 
 __all__ = [
     "BUILTIN_SCENARIOS",
+    "AddObstacle",
     "BatchedDroneSwarm",
     "ENV_ID",
     "Box",
     "Circle",
+    "Disable",
     "DroneSwarmEnv",
     "DroneSwarmGymEnv",
     "EnvOptions",
+    "Event",
     "Geometry",
     "Scenario",
     "Segment",
+    "SetGoal",
+    "World",
+    "event_from_dict",
+    "load_events",
     "load_scenario",
     "make_scenario",
     "register_envs",

@@ -2,9 +2,12 @@
 
 The step is :meth:`tsymp_env.core.SwarmCore.step`, the very function the PettingZoo
 env calls, vmapped over copies; whole episodes run inside one ``jax.lax.scan``.
-Randomness (start jitter, action noise) comes from JAX PRNG keys here, so batched
-rollouts are reproducible for equal keys but draw different numbers than the
-numpy-seeded PettingZoo env.
+Randomness (start jitter, action noise, random events) comes from JAX PRNG keys here,
+so batched rollouts are reproducible for equal keys but draw different numbers than the
+numpy-seeded PettingZoo env. Events (the scenario's, the ``events`` option's and the
+random ones, drawn per copy at reset) apply through the same core as in the PettingZoo
+env; a user-given obstacle that would appear on a drone is dropped silently here (the
+PettingZoo env raises), since jitted code cannot raise.
 
 Example::
 
@@ -107,7 +110,14 @@ class BatchedDroneSwarm:
             r = jitter * jax.random.uniform(k_rad, (n, m, 1), dtype) ** (1.0 / d)
             starts = starts + r * direction
         velocities = jnp.broadcast_to(jnp.asarray(s.start_velocities, dtype), (n, m, d))
-        return jax.vmap(self.core.reset)(starts, velocities)
+        events = self.core.fixed_events
+        if self.core.random_events.any:  # one draw per copy, from its own key
+            keys = jax.random.split(jax.random.fold_in(key, 1), n)
+            events = jax.vmap(self.core.draw_events, in_axes=(0, None))(keys, events)
+            return jax.vmap(self.core.reset, in_axes=(0, 0, None, 0))(starts, velocities, None,
+                                                                       events)
+        return jax.vmap(self.core.reset, in_axes=(0, 0, None, None))(starts, velocities, None,
+                                                                      events)
 
     def _step(self, states: EnvState, controls: jax.Array,
               key: jax.Array | None = None) -> tuple[EnvState, StepOutput]:

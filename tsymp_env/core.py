@@ -25,9 +25,19 @@ index range                            content
 =====================================  ===============================================
 
 Neighbours are sorted nearest first (k = 0 .. K-1) and zero-padded when fewer than K
-other drones are alive. Every entry is clipped to the finite bounds of
+other drones are present (live or disabled). Every entry is clipped to the finite bounds of
 :meth:`SwarmCore.observation_bounds` (so a clearance of +inf, when there is no obstacle
 and no wall, reads as the upper bound).
+
+Events (:mod:`tsymp_env.events`, compiled by :mod:`tsymp_env.schedule` into the
+`EnvState`'s ``events``) apply by the step time: an event at time t applies at the first
+step k with ``k * dt >= t - 1e-9`` (k = 0: at reset), after that step's physics and
+before its observations and rewards. An appeared obstacle enters the clearances and the
+nearest-obstacle features (one that would appear on top of a present drone is dropped);
+the goal features, the terminal reward and ``goal_distance`` follow the current goal; a
+disabled drone stops (velocity 0, no more control), leaves the episode at that step
+with reward 0 (no terminal penalty) and stays in the other drones' pair clearances and
+neighbour features as a static obstacle.
 """
 
 from __future__ import annotations
@@ -40,9 +50,24 @@ import jax.numpy as jnp
 import numpy as np
 
 from tsymp_env.dynamics import rk4_step
-from tsymp_env.geometry import Geometry, nearest_obstacle, pair_clearance_matrix
+from tsymp_env.events import AddObstacle, SetGoal, check_events
+from tsymp_env.geometry import (
+    Geometry,
+    nearest_obstacle,
+    obstacle_clearances,
+    pair_clearance_matrix,
+)
 from tsymp_env.options import EnvOptions, resolve_options, steps_to_horizon
 from tsymp_env.scenario import Box, Circle, Scenario
+from tsymp_env.schedule import (
+    NEVER,
+    EventArrays,
+    RandomEvents,
+    compile_events,
+    current_goals,
+    fired_count,
+    merged_obstacles,
+)
 
 __all__ = ["CoreParams", "EnvState", "StepOutput", "SwarmCore"]
 
@@ -57,6 +82,12 @@ class EnvState(NamedTuple):
         alive: Which drones are still in the episode, bool (n_agents,).
         running_cost: Each drone's running cost int 1/2|u|^2 + 1/2 c|v|^2 dt so far,
             shape (n_agents,).
+        disabled: Drones disabled by an event, bool (n_agents,) (never alive again).
+        goals: Current goals, shape (n_agents, dim).
+        goal_velocities: Current goal velocities, shape (n_agents, dim).
+        version: Events fired so far, int32 scalar.
+        events: The episode's schedule (`EventArrays`); an obstacle dropped because it
+            would have appeared on a drone has its step set to `NEVER`.
     """
 
     positions: Any
@@ -64,6 +95,11 @@ class EnvState(NamedTuple):
     step: Any
     alive: Any
     running_cost: Any
+    disabled: Any
+    goals: Any
+    goal_velocities: Any
+    version: Any
+    events: EventArrays
 
 
 class StepOutput(NamedTuple):
@@ -75,8 +111,9 @@ class StepOutput(NamedTuple):
         clearance: Smallest clearance to any live drone, obstacle or wall.
         collided: Clearance < 0 (only for drones alive during the step).
         goal_distance: |w_i - g_i|.
-        terminated: The drone left the episode by collision at this step.
+        terminated: The drone left the episode at this step (collision, or disabled).
         truncated: The drone reached `max_steps` at this step.
+        disabled: The drone was disabled by an event at this step.
     """
 
     obs: Any
@@ -86,6 +123,7 @@ class StepOutput(NamedTuple):
     goal_distance: Any
     terminated: Any
     truncated: Any
+    disabled: Any
 
 
 class CoreParams(NamedTuple):
@@ -116,19 +154,21 @@ class CoreParams(NamedTuple):
     obs_high: Any
 
 
-def _scene_extent(scenario: Scenario) -> float:
-    """Largest absolute coordinate of the starts, goals, room and obstacles."""
+def _scene_extent(scenario: Scenario, events: tuple = (), pad: float = 0.0) -> float:
+    """Largest absolute coordinate of the starts, goals, room, obstacles and events."""
     points = [scenario.starts, scenario.goals]
     if scenario.room is not None:
         points.append(scenario.room.T)
-    for o in scenario.obstacles:
+    points += [e.goal[None] for e in events if isinstance(e, SetGoal)]
+    extra = [e.obstacle for e in events if isinstance(e, AddObstacle)]
+    for o in (*scenario.obstacles, *extra):
         if isinstance(o, Circle):
             points.append(np.stack([o.center - o.radius, o.center + o.radius]))
         elif isinstance(o, Box):
             points.append(np.stack([o.low, o.high]))
         else:
             points.append(np.stack([o.start, o.end]) + np.array([[-1.0], [1.0]]) * o.half_width)
-    return float(max(np.max(np.abs(p)) for p in points))
+    return float(max(np.max(np.abs(p)) for p in points)) + pad
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -156,6 +196,41 @@ class SwarmCore:
             raise TypeError(f"`options` must be an EnvOptions, got {self.options!r}")
         self.options.step_length(self.scenario.horizon)
         self.options.wind_vector(self.scenario.dim)
+        if self.options.random_failures > self.n_agents:
+            raise ValueError(f"`random_failures` must be at most the number of drones "
+                             f"({self.n_agents}), got {self.options.random_failures}")
+        events = self.scenario.events + self.options.events
+        object.__setattr__(self, "_events", check_events(events, self.scenario)
+                           if self.options.events else self.scenario.events)
+
+    @property
+    def events(self) -> tuple:
+        """The fixed schedule: the scenario's events and the option's, ordered by time."""
+        return self._events
+
+    @property
+    def random_events(self) -> RandomEvents:
+        """The random events of the options (`RandomEvents.any` is False without any)."""
+        o, s = self.options, self.scenario
+        radius = 3.0 * s.radius if o.random_obstacle_radius is None else o.random_obstacle_radius
+        return RandomEvents(scenario=s, dt=self.dt, n_steps=self.n_steps,
+                            obstacles=o.random_obstacles, goal_changes=o.random_goal_changes,
+                            failures=o.random_failures, window=o.random_event_window,
+                            obstacle_radius=radius)
+
+    @property
+    def fixed_events(self) -> EventArrays:
+        """The fixed schedule as arrays, with empty rows for the random events (numpy)."""
+        o = self.options
+        return compile_events(self.events, self.scenario, self.dt,
+                              extra_circles=o.random_obstacles,
+                              extra_goals=o.random_goal_changes)
+
+    def draw_events(self, key: jax.Array, fixed: EventArrays | None = None) -> EventArrays:
+        """The fixed schedule plus the random events drawn from `key` (pure)."""
+        fixed = self.fixed_events if fixed is None else fixed
+        random = self.random_events
+        return random.draw(key, fixed) if random.any else fixed
 
     @property
     def dt(self) -> float:
@@ -233,7 +308,9 @@ class SwarmCore:
         t_end = self.max_steps * self.dt
         noise = self.options.action_noise
         accel = s.max_acceleration + float(np.max(np.abs(self.wind))) + 10.0 * noise
-        extent = _scene_extent(s)
+        o = self.options
+        pad = (self.random_events.obstacle_radius if o.random_obstacles else 0.0)
+        extent = _scene_extent(s, self.events, pad)
         V = float(np.max(np.abs(s.start_velocities))) + accel * t_end
         P = extent + V * t_end
         C = 2.0 * P + 2.0 * extent + s.radius
@@ -248,31 +325,42 @@ class SwarmCore:
 
     # ----------------------------------------------------------------- pure part
     def reset(self, positions: jax.Array, velocities: jax.Array,
-              params: CoreParams | None = None) -> tuple[EnvState, StepOutput]:
-        """The state at t = 0 and its observations (rewards zero).
+              params: CoreParams | None = None,
+              events: EventArrays | None = None) -> tuple[EnvState, StepOutput]:
+        """The state at t = 0 and its observations (rewards zero); events at t = 0 apply.
 
         Args:
             positions: Start positions, shape (n_agents, dim).
             velocities: Start velocities, shape (n_agents, dim).
             params: This core's `params` as a traced argument, or None for `self.params`.
+            events: The episode's schedule (`fixed_events` or `draw_events(key)`), or
+                None for `fixed_events`.
         """
         p = self.params if params is None else params
         m = self.n_agents
         positions = jnp.asarray(positions)
-        velocities = jnp.asarray(velocities, dtype=positions.dtype)
-        state = EnvState(positions=positions, velocities=velocities,
-                         step=jnp.zeros((), jnp.int32), alive=jnp.ones(m, bool),
-                         running_cost=jnp.zeros(m, positions.dtype))
-        obs, clearance, goal_distance = self._observe(p, positions, velocities, state.alive,
-                                                      state.step)
+        dtype = positions.dtype
+        velocities = jnp.asarray(velocities, dtype=dtype)
+        events = self.fixed_events if events is None else events
+        step = jnp.zeros((), jnp.int32)
+        alive = jnp.ones(m, bool)
+        velocities, alive, disabled, newly, goals, goal_velocities, events, version = (
+            self._apply_events(p, events, positions, velocities, alive, jnp.zeros(m, bool),
+                               step))
+        state = EnvState(positions=positions, velocities=velocities, step=step, alive=alive,
+                         running_cost=jnp.zeros(m, dtype), disabled=disabled, goals=goals,
+                         goal_velocities=goal_velocities, version=version, events=events)
+        obs, clearance, goal_distance = self._observe(p, positions, velocities,
+                                                      alive | disabled, step, goals, events)
         false = jnp.zeros(m, bool)
-        return state, StepOutput(obs=obs, reward=jnp.zeros(m, positions.dtype),
+        return state, StepOutput(obs=obs, reward=jnp.zeros(m, dtype),
                                  clearance=clearance, collided=false,
-                                 goal_distance=goal_distance, terminated=false, truncated=false)
+                                 goal_distance=goal_distance, terminated=newly,
+                                 truncated=false, disabled=newly)
 
     def step(self, state: EnvState, controls: jax.Array, noise: jax.Array | None = None,
              params: CoreParams | None = None) -> tuple[EnvState, StepOutput]:
-        """Advances every live drone by `dt`.
+        """Advances every live drone by `dt`, then applies the events of the new step.
 
         Args:
             state: Current state.
@@ -300,40 +388,77 @@ class SwarmCore:
         w = jnp.where(live, w, state.positions)  # drones that left stay where they stopped
         v = jnp.where(live, v, 0.0)
         step = state.step + 1
-        obs, clearance, goal_distance = self._observe(p, w, v, alive, step)
+        v, flying, disabled, newly, goals, goal_velocities, events, version = (
+            self._apply_events(p, state.events, w, v, alive, state.disabled, step))
+        obs, clearance, goal_distance = self._observe(p, w, v, flying | disabled, step, goals,
+                                                      events)
 
         # Running cost: u is held over the step (exact); |v|^2 by the trapezoid rule.
         rate = 0.5 * jnp.sum(u * u, -1) + 0.25 * p.velocity_cost * (
             jnp.sum(state.velocities**2, -1) + jnp.sum(v * v, -1))
         cost = jnp.where(alive, rate * dt, 0.0).astype(dtype)
-        collided = alive & (clearance < 0)
-        terminated = collided if self.options.terminate_on_collision else jnp.zeros_like(collided)
-        truncated = alive & (step >= p.max_steps)
-        last = terminated | truncated
-        goals = jnp.asarray(p.goals, dtype)
-        goal_velocities = jnp.asarray(p.goal_velocities, dtype)
+        collided = flying & (clearance < 0)
+        crashed = collided if self.options.terminate_on_collision else jnp.zeros_like(collided)
+        truncated = flying & (step >= p.max_steps)
+        last = crashed | truncated
         terminal = (p.terminal_position_weight * jnp.sum((w - goals) ** 2, -1)
                     + p.terminal_velocity_weight * jnp.sum((v - goal_velocities) ** 2, -1))
         reward = (-p.control_weight * cost - p.collision_penalty * collided
                   - jnp.where(last, terminal, 0.0))
-        reward = jnp.where(alive, reward, 0.0).astype(dtype)
-        v = jnp.where(terminated[:, None], 0.0, v)  # a crashed drone stops where it is
-        new_state = EnvState(positions=w, velocities=v, step=step, alive=alive & ~terminated,
-                             running_cost=state.running_cost + cost)
+        reward = jnp.where(flying, reward, 0.0).astype(dtype)
+        v = jnp.where(crashed[:, None], 0.0, v)  # a crashed drone stops where it is
+        new_state = EnvState(positions=w, velocities=v, step=step, alive=flying & ~crashed,
+                             running_cost=state.running_cost + cost, disabled=disabled,
+                             goals=goals, goal_velocities=goal_velocities, version=version,
+                             events=events)
         return new_state, StepOutput(obs=obs, reward=reward, clearance=clearance,
                                      collided=collided, goal_distance=goal_distance,
-                                     terminated=terminated, truncated=truncated)
+                                     terminated=crashed | newly, truncated=truncated,
+                                     disabled=newly)
 
-    def _observe(self, p: CoreParams, w: jax.Array, v: jax.Array, alive: jax.Array,
-                 step: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-        """(observations float32 (M, obs_dim), clearances (M,), goal distances (M,))."""
+    def _apply_events(self, p: CoreParams, events: EventArrays, w: jax.Array, v: jax.Array,
+                      alive: jax.Array, disabled: jax.Array, step: jax.Array) -> tuple:
+        """The events of `step`: (v, still flying, disabled, newly disabled, goals, goal
+        velocities, events with dropped obstacles, version)."""
+        dtype = w.dtype
+        newly = alive & (events.disable_steps <= step)
+        v = jnp.where(newly[:, None], 0.0, v)
+        flying, disabled = alive & ~newly, disabled | newly
+        goals, goal_velocities = current_goals(
+            events, jnp.asarray(p.goals, dtype), jnp.asarray(p.goal_velocities, dtype), step)
+        if events.geometry.n_obstacles:  # drop an obstacle that would appear on a drone
+            present = flying | disabled
+            radius = jnp.asarray(p.radius, dtype)
+            geometry = jax.tree.map(lambda a: jnp.asarray(a, dtype), events.geometry)
+            c = obstacle_clearances(w, geometry, radius)  # (M, n_event_obstacles)
+            hit = jnp.any(present[:, None] & (c < 0), axis=0)
+            steps = jnp.concatenate([jnp.asarray(s) for s in events.obstacle_steps])
+            steps = jnp.where((steps == step) & hit, NEVER, steps)
+            n_c, n_s = events.circle_steps.shape[0], events.segment_steps.shape[0]
+            events = events._replace(circle_steps=steps[:n_c], segment_steps=steps[n_c:n_c + n_s],
+                                     box_steps=steps[n_c + n_s:])
+        return (v, flying, disabled, newly, goals, goal_velocities, events,
+                fired_count(events, step))
+
+    def _observe(self, p: CoreParams, w: jax.Array, v: jax.Array, present: jax.Array,
+                 step: jax.Array, goals: jax.Array,
+                 events: EventArrays) -> tuple[jax.Array, jax.Array, jax.Array]:
+        """(observations float32 (M, obs_dim), clearances (M,), goal distances (M,)).
+
+        `present` marks the drones that count as neighbours and obstacles for the others
+        (live or disabled).
+        """
         m, d, K = self.n_agents, self.dim, self.n_neighbours
         radius = jnp.asarray(p.radius, w.dtype)
-        others = alive[None, :] & ~jnp.eye(m, dtype=bool)  # (M, M): j is a live other drone
+        others = present[None, :] & ~jnp.eye(m, dtype=bool)  # (M, M): j is a present other
         pairs = jnp.where(others, pair_clearance_matrix(w, radius), jnp.inf)
-        obstacle, direction = nearest_obstacle(w, p.geometry, radius)
+        if events.geometry.n_obstacles:
+            geometry, active = merged_obstacles(p.geometry, events, step)
+            obstacle, direction = nearest_obstacle(w, geometry, radius, active)
+        else:
+            obstacle, direction = nearest_obstacle(w, p.geometry, radius)
         clearance = jnp.minimum(jnp.min(pairs, axis=-1), obstacle) if m > 1 else obstacle
-        goal = jnp.asarray(p.goals, w.dtype)
+        goal = goals
         t = step.astype(w.dtype) * jnp.asarray(p.dt, w.dtype)
         horizon = jnp.asarray(p.horizon, w.dtype)
         time_left = jnp.broadcast_to((horizon - t) / horizon, (m, 1))

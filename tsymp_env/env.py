@@ -15,20 +15,23 @@ from pettingzoo import ParallelEnv
 
 from tsymp_env.builtins import as_scenario
 from tsymp_env.core import EnvState, StepOutput, SwarmCore
+from tsymp_env.episode import EpisodeEvents, refusal
+from tsymp_env.events import World
 from tsymp_env.options import RENDER_MODES, EnvOptions, resolve_options
 from tsymp_env.scenario import Scenario
 
 __all__ = ["DroneSwarmEnv"]
 
 # Columns of the packed per-drone output of one jitted call, after the observation.
-_REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC = range(7)
+_REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC, _DISABLED, _VERSION = range(9)
 _TRAIL_STEPS = 40  # steps of fading trail drawn behind each drone
 
 
 def _pack(state: EnvState, out: StepOutput) -> jax.Array:
     """Observations and the per-drone scalars in one float32 array (one device transfer)."""
+    version = jnp.broadcast_to(state.version, out.reward.shape)
     cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
-            out.terminated, out.truncated]
+            out.terminated, out.truncated, out.disabled, version]
     extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
     return jnp.concatenate([out.obs, extra], axis=-1)
 
@@ -44,9 +47,9 @@ def _compiled(core: SwarmCore) -> tuple[Any, Any]:
     """
     key = core.static_key
     if key not in _COMPILED:
-        def reset(params: Any, positions: jax.Array,
-                  velocities: jax.Array) -> tuple[EnvState, jax.Array]:
-            state, out = core.reset(positions, velocities, params)
+        def reset(params: Any, positions: jax.Array, velocities: jax.Array,
+                  events: Any) -> tuple[EnvState, jax.Array]:
+            state, out = core.reset(positions, velocities, params, events)
             return state, _pack(state, out)
 
         def step(params: Any, state: EnvState, controls: jax.Array,
@@ -213,6 +216,13 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self._core = SwarmCore(scenario=scenario, options=options)  # checks dt and wind
         self._reset_fn, self._step_fn = _compiled(self._core)
         self._params = jax.tree.map(jnp.asarray, self._core.params)  # on device once
+        self._fixed_events = jax.tree.map(jnp.asarray, self._core.fixed_events)
+        self._draw = (jax.jit(self._core.draw_events) if self._core.random_events.any
+                      else None)
+        self._world_scenario = (scenario.replace(events=self._core.events)
+                                if options.events else scenario)
+        self._episode: EpisodeEvents | None = None
+        self._fired: list[dict] = []
 
         m, d = scenario.n_agents, scenario.dim
         self.possible_agents = [f"drone_{i}" for i in range(m)]
@@ -319,14 +329,50 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             r = jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
             starts = starts + r * direction
         dtype = jnp.zeros(()).dtype  # float32, or float64 under jax x64
+        events = self._fixed_events
+        if self._draw is not None:  # drawn after the jitter: without them nothing changes
+            key = jax.random.key(int(self.np_random.integers(2**31)))
+            events = self._draw(key, events)
         self._state, packed = self._reset_fn(self._params, jnp.asarray(starts, dtype),
-                                             jnp.asarray(s.start_velocities, dtype))
-        self.agents = list(self.possible_agents)
-        self._live = np.arange(s.n_agents)
-        self._trail = []
+                                             jnp.asarray(s.start_velocities, dtype), events)
+        self._episode = EpisodeEvents(self._core.events, events, self._fixed_events, self.dt,
+                                      self._draw is not None)
         packed = np.array(packed)
+        self._live = np.flatnonzero(packed[:, self._core.obs_dim + _DISABLED] < 0.5)
+        self.agents = [self.possible_agents[i] for i in self._live]
+        self._trail = []
+        self._events_of_step(0)
         self._after_physics()
         return packed
+
+    def _events_of_step(self, step: int) -> None:
+        """The events fired at `step` (for the infos); raises on a dropped user obstacle."""
+        self._fired, refused = self._episode.fired(step, self._column_steps)
+        if refused is not None:
+            present = np.asarray(self._state.alive) | np.asarray(self._state.disabled)
+            raise refusal(*refused, self.positions, present, self.scenario.radius, self.time)
+
+    def _column_steps(self) -> np.ndarray:
+        return np.concatenate([np.asarray(s) for s in self._state.events.obstacle_steps])
+
+    def world(self) -> World:
+        """The world as it is now: state, current goals, live drones and present obstacles.
+
+        ``world().from_now()`` is the planning problem from here (see
+        [`World`][tsymp_env.events.World]).
+        """
+        self._require_reset("world()")
+        st = self._state
+        step = int(st.step)
+        appeared = self._episode.appeared(self._column_steps(), step)
+        goals, goal_velocities = self._episode.goals(self.scenario.goals,
+                                                     self.scenario.goal_velocities, step)
+        return World(time=step * self.dt, step=step, version=int(st.version),
+                     positions=self.positions, velocities=self.velocities,
+                     goals=goals, goal_velocities=goal_velocities,
+                     live=np.array(st.alive, bool), disabled=np.array(st.disabled, bool),
+                     obstacles=tuple(self.scenario.obstacles) + appeared,
+                     scenario=self._world_scenario, events=self._episode.events)
 
     def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
         """Applies one action per live agent for `dt`.
@@ -360,6 +406,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
                  if sigma > 0 else self._zero_noise)
         self._state, packed = self._step_fn(self._params, self._state, controls, noise)
         packed = np.array(packed)
+        self._events_of_step(int(self._state.step))
         self._after_physics()
         return packed
 
@@ -428,11 +475,16 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         terminations = dict(zip(names, (extra[:, _TERM] > 0.5).tolist()))
         truncations = dict(zip(names, (extra[:, _TRUNC] > 0.5).tolist()))
         total = float(np.sum(packed[:, od + _COST], dtype=np.float64))
+        version = int(packed[0, od + _VERSION])
         infos = {a: {"clearance": c, "collided": k, "goal_distance": g, "running_cost": r,
-                     "episode_running_cost": total}
+                     "episode_running_cost": total, "world_version": version,
+                     "events": list(self._fired)}
                  for a, c, k, g, r in zip(names, extra[:, _CLEARANCE].tolist(),
                                           (extra[:, _COLLIDED] > 0.5).tolist(),
                                           extra[:, _GOAL].tolist(), extra[:, _COST].tolist())}
+        for a, off in zip(names, (extra[:, _DISABLED] > 0.5).tolist()):
+            if off:
+                infos[a]["disabled"] = True
         return obs, rewards, terminations, truncations, infos
 
     # ------------------------------------------------------------- rendering
@@ -448,8 +500,10 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
 
             self._renderer = Renderer(self.scenario, human=self.render_mode == "human",
                                       fps=self.metadata["render_fps"])
-        frame = self._renderer.draw(self.positions, self.time,
-                                    trails=np.array(self._trail))
+        world = self.world()
+        frame = self._renderer.draw(self.positions, self.time, trails=np.array(self._trail),
+                                    goals=world.goals, disabled=world.disabled,
+                                    obstacles=world.obstacles[len(self.scenario.obstacles):])
         if self.render_mode == "human":
             self._renderer.show(frame)
             return None

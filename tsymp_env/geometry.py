@@ -264,12 +264,19 @@ def agent_clearances(positions: jax.Array, geometry: Geometry, radius: float) ->
     return jnp.min(jnp.concatenate(parts, axis=-1), axis=-1)
 
 
-def nearest_obstacle(positions: jax.Array, geometry: Geometry,
-                     radius: float) -> tuple[jax.Array, jax.Array]:
+def nearest_obstacle(positions: jax.Array, geometry: Geometry, radius: float,
+                     active: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Clearance and unit direction to the nearest obstacle or wall of each drone.
 
     The direction is minus the gradient of that clearance with respect to the
     drone's position: a unit vector pointing from the drone towards the obstacle.
+
+    Args:
+        positions: Drone centres, shape (n_agents, dim).
+        geometry: Obstacles and walls.
+        radius: Drone radius C_d.
+        active: Which obstacles are present, bool (n_obstacles,) in the column order of
+            `obstacle_clearances`; None for all (walls are always present).
 
     Returns:
         clearance: Shape (n_agents,), +inf when there are no obstacles or walls.
@@ -286,9 +293,14 @@ def nearest_obstacle(positions: jax.Array, geometry: Geometry,
                 jnp.zeros_like(positions))
     values = jax.vmap(per_agent)(positions)  # (M, n)
     jac = jax.vmap(jax.jacrev(per_agent))(positions)  # (M, n, dim)
+    if active is not None:
+        walls = jnp.ones(n - active.shape[0], bool)
+        values = jnp.where(jnp.concatenate([active, walls])[None, :], values, jnp.inf)
     k = jnp.argmin(values, axis=-1)
     clearance = jnp.take_along_axis(values, k[:, None], axis=-1)[:, 0]
     direction = -jnp.take_along_axis(jac, k[:, None, None], axis=1)[:, 0]
+    if active is not None:  # nothing present: +inf and no direction
+        direction = jnp.where(jnp.isfinite(clearance)[:, None], direction, 0.0)
     return clearance, direction
 
 

@@ -8,7 +8,17 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from tsymp_env.env import _CLEARANCE, _COLLIDED, _COST, _GOAL, _REWARD, DroneSwarmEnv
+from tsymp_env.env import (
+    _CLEARANCE,
+    _COLLIDED,
+    _COST,
+    _DISABLED,
+    _GOAL,
+    _REWARD,
+    _VERSION,
+    DroneSwarmEnv,
+)
+from tsymp_env.events import World
 from tsymp_env.options import RENDER_MODES, EnvOptions
 from tsymp_env.scenario import Scenario
 
@@ -52,9 +62,16 @@ class DroneSwarmGymEnv(gymnasium.Env):
     ## Episode End
 
     Truncated after ``max_steps`` steps (t = T by default); terminated when every drone
-    has left by collision (only with ``on_collision="terminate"``). ``info`` holds the
-    per-drone arrays ``clearance``, ``collided``, ``goal_distance``, ``alive`` and the
-    episode's ``running_cost`` (float).
+    has left (by collision with ``on_collision="terminate"``, or disabled by an event).
+    ``info`` holds the per-drone arrays ``clearance``, ``collided``, ``goal_distance``,
+    ``alive``, ``disabled`` (disabled at this step), ``flying`` (flew this step and was
+    not disabled at its end), the episode's ``running_cost`` (float), ``world_version``
+    and ``events`` (the event dicts fired at this step).
+
+    ## Events
+
+    As :class:`DroneSwarmEnv` (the same core applies them); ``world()`` is the env's.
+    A disabled drone's actions are ignored.
 
     ## Arguments
 
@@ -87,6 +104,10 @@ class DroneSwarmGymEnv(gymnasium.Env):
         """The PettingZoo env underneath (shares state with this view)."""
         return self._env
 
+    def world(self) -> World:
+        """The world as it is now (see `DroneSwarmEnv.world`)."""
+        return self._env.world()
+
     def state(self) -> np.ndarray:
         """Global state: positions, velocities (agent-major), time; see DroneSwarmEnv."""
         return self._env.state()
@@ -97,6 +118,7 @@ class DroneSwarmGymEnv(gymnasium.Env):
         self._env.np_random = self.np_random  # one generator for jitter and noise
         packed = self._env._reset_arrays()
         self._done = False
+        self._alive = np.ones(self.scenario.n_agents, bool)
         return self._split(packed)[0], self._info(packed)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -132,9 +154,14 @@ class DroneSwarmGymEnv(gymnasium.Env):
     def _info(self, packed: np.ndarray) -> dict[str, Any]:
         od = self._core.obs_dim
         extra = packed[:, od:].astype(np.float64)
+        disabled = extra[:, _DISABLED] > 0.5
+        flying = self._alive & ~disabled
+        self._alive = np.asarray(self._env._state.alive)
         return {"clearance": extra[:, _CLEARANCE], "collided": extra[:, _COLLIDED] > 0.5,
-                "goal_distance": extra[:, _GOAL], "alive": np.asarray(self._env._state.alive),
-                "running_cost": float(np.sum(extra[:, _COST]))}
+                "goal_distance": extra[:, _GOAL], "alive": self._alive,
+                "disabled": disabled, "flying": flying,
+                "running_cost": float(np.sum(extra[:, _COST])),
+                "world_version": int(extra[0, _VERSION]), "events": list(self._env._fired)}
 
     def render(self) -> np.ndarray | None:
         return self._env.render()

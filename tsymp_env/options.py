@@ -56,6 +56,17 @@ class EnvOptions:
         collision_penalty: Penalty per step in collision, >= 0.
         terminal_position_weight: Weight of |w - g|^2 at a drone's last step, >= 0.
         terminal_velocity_weight: Weight of |v - v_g|^2 at a drone's last step, >= 0.
+        events: Events added to the scenario's own (:mod:`tsymp_env.events`: `AddObstacle`,
+            `SetGoal`, `Disable`, or their JSON objects); stored as a tuple of events.
+        random_obstacles: Pop-up circles drawn at every reset, on or near a drone's
+            straight start-goal path ahead of it, >= 0.
+        random_goal_changes: Goal changes to free points of the room drawn at every
+            reset, >= 0.
+        random_failures: Distinct drones disabled at random times drawn at every reset,
+            >= 0 (at most the number of drones).
+        random_event_window: (first, last) fraction of the horizon T in which random
+            events fire, 0 <= first <= last <= 1.
+        random_obstacle_radius: Radius of the pop-up circles; None for 3 drone radii.
 
     Raises:
         TypeError: A value of the wrong type (a bool or a string for a number, ...).
@@ -76,6 +87,12 @@ class EnvOptions:
     collision_penalty: float = 1.0
     terminal_position_weight: float = 10.0
     terminal_velocity_weight: float = 1.0
+    events: tuple[Any, ...] = ()
+    random_obstacles: int = 0
+    random_goal_changes: int = 0
+    random_failures: int = 0
+    random_event_window: tuple[float, float] = (0.25, 0.75)
+    random_obstacle_radius: float | None = None
 
     def __post_init__(self) -> None:
         def normalise(name: str, value: Any) -> None:
@@ -96,6 +113,18 @@ class EnvOptions:
         normalise("neighbours", check_int("neighbours", self.neighbours, minimum=0))
         if self.max_steps is not None:
             normalise("max_steps", check_int("max_steps", self.max_steps, minimum=1))
+        from tsymp_env.events import events_from_list  # events build on the scenario
+
+        if isinstance(self.events, (str, bytes, dict)) or not hasattr(self.events, "__iter__"):
+            raise TypeError(f"`events` must be a sequence of events, got {self.events!r}")
+        normalise("events", events_from_list(list(self.events)))
+        for name in ("random_obstacles", "random_goal_changes", "random_failures"):
+            normalise(name, check_int(name, getattr(self, name), minimum=0))
+        normalise("random_event_window", _window(self.random_event_window))
+        if self.random_obstacle_radius is not None:
+            normalise("random_obstacle_radius",
+                      check_float("random_obstacle_radius", self.random_obstacle_radius,
+                                  minimum=0.0, exclusive=True))
 
     @property
     def terminate_on_collision(self) -> bool:
@@ -132,6 +161,18 @@ def _wind_tuple(wind: Any) -> tuple[float, ...]:
     if arr.ndim != 1 or not np.all(np.isfinite(arr)):
         raise ValueError(f"`wind` must be a finite vector of shape (dim,), got {arr.tolist()!r}")
     return tuple(float(w) for w in arr)
+
+
+def _window(window: Any) -> tuple[float, float]:
+    try:
+        lo, hi = (float(w) for w in window)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"`random_event_window` must be two fractions (first, last) of the "
+                         f"horizon, got {window!r}") from err
+    if not 0.0 <= lo <= hi <= 1.0:
+        raise ValueError(f"`random_event_window` must satisfy 0 <= first <= last <= 1, "
+                         f"got {window!r}")
+    return lo, hi
 
 
 _FIELDS = tuple(f.name for f in dataclasses.fields(EnvOptions))

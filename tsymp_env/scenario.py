@@ -20,7 +20,8 @@ The JSON file format (``Scenario.to_dict`` / ``Scenario.from_dict``)::
 
 Optional keys: ``start_velocities``, ``goal_velocities`` (default zero),
 ``obstacles`` (default none), ``room`` (default none), ``drag`` (0),
-``velocity_cost`` (0), ``max_acceleration`` (1).
+``velocity_cost`` (0), ``max_acceleration`` (1), ``events`` (default none: a list of
+events in the format of :mod:`tsymp_env.events`, written only when there are some).
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ _OBSTACLE_TYPES: dict[str, type] = {"circle": Circle, "segment": Segment, "box":
 
 _REQUIRED_KEYS = ("name", "dim", "horizon", "radius", "starts", "goals")
 _OPTIONAL_KEYS = ("drag", "room", "start_velocities", "goal_velocities", "obstacles",
-                  "velocity_cost", "max_acceleration")
+                  "velocity_cost", "max_acceleration", "events")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -155,10 +156,13 @@ class Scenario:
         obstacles: Circles/spheres, segments and boxes.
         velocity_cost: Weight c of 1/2 c|v|^2 in the running cost, >= 0.
         max_acceleration: Bound on each component of the control u, > 0.
+        events: Events of an episode (:mod:`tsymp_env.events`: obstacles that appear,
+            goal changes, drone failures), checked against the scenario and stored
+            ordered by time.
 
     Raises:
-        ValueError: On a wrong shape, a non-positive radius or horizon, or a start or
-            goal that overlaps another drone, an obstacle or a wall.
+        ValueError: On a wrong shape, a non-positive radius or horizon, a start or
+            goal that overlaps another drone, an obstacle or a wall, or a bad event.
     """
 
     name: str
@@ -174,6 +178,7 @@ class Scenario:
     obstacles: tuple[Obstacle, ...] = field(default=())
     velocity_cost: float = 0.0
     max_acceleration: float = 1.0
+    events: tuple[Any, ...] = field(default=())
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -216,6 +221,9 @@ class Scenario:
         set_(self, "obstacles", obstacles)
         for key in ("starts", "goals"):
             self._check_free(getattr(self, key), key)
+        from tsymp_env.events import check_events  # events build on this module
+
+        set_(self, "events", check_events(self.events, self) if self.events else ())
 
     def _check_free(self, positions: np.ndarray, key: str) -> None:
         c = clearances_numpy(positions, self.geometry(), self.radius)
@@ -256,7 +264,7 @@ class Scenario:
             "goal_velocities": self.goal_velocities.tolist(),
             "obstacles": [o.to_dict() for o in self.obstacles],
             "velocity_cost": self.velocity_cost, "max_acceleration": self.max_acceleration,
-        }
+        } | ({"events": [e.to_dict() for e in self.events]} if self.events else {})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, source: str = "scenario") -> Scenario:
@@ -270,7 +278,14 @@ class Scenario:
         if unknown:
             raise ValueError(f"{source}: unknown key(s) {unknown}; allowed are "
                              f"{list(_REQUIRED_KEYS + _OPTIONAL_KEYS)}")
-        kwargs = {k: v for k, v in data.items() if k != "obstacles"}
+        kwargs = {k: v for k, v in data.items() if k not in ("obstacles", "events")}
+        if data.get("events"):
+            from tsymp_env.events import events_from_list
+
+            try:
+                kwargs["events"] = events_from_list(data["events"], source=source)
+            except (TypeError, ValueError) as err:
+                raise type(err)(f"{source}: {err}") from err
         kwargs["obstacles"] = tuple(
             _obstacle_from_dict(o, f"obstacles[{i}]", source)
             for i, o in enumerate(data.get("obstacles") or []))
