@@ -13,6 +13,7 @@ import numpy as np
 from gymnasium.utils import EzPickle, seeding
 from pettingzoo import ParallelEnv
 
+from tsymp_env.actions import actions_to_array
 from tsymp_env.builtins import as_scenario
 from tsymp_env.core import EnvState, StepOutput, SwarmCore
 from tsymp_env.episode import EpisodeEvents, refusal
@@ -154,9 +155,27 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
     optimal-control problem minus the penalties.
 
     ``infos[agent]`` holds ``clearance``, ``collided``, ``goal_distance``,
-    ``running_cost`` (the agent's int 1/2|u|^2 + 1/2 c|v|^2 dt so far, unweighted)
-    and ``episode_running_cost`` (the sum of it over all drones, the episode's
-    running cost).
+    ``running_cost`` (the agent's int 1/2|u|^2 + 1/2 c|v|^2 dt so far, unweighted),
+    ``episode_running_cost`` (the sum of it over all drones, the episode's
+    running cost), ``world_version`` (events fired so far) and ``events`` (the event
+    dicts fired at this step, usually empty); a disabled drone's last info also has
+    ``disabled: True``.
+
+    ## Events
+
+    | event | from the first step k with k dt >= t - 1e-9 |
+    |---|---|
+    | ``AddObstacle(time, obstacle)`` | it enters clearances and obstacle features |
+    | ``SetGoal(time, agent, goal, ...)`` | goal features, terminal reward, goal_distance |
+    | ``Disable(time, agent)`` | v = 0, no control, leaves with reward 0; stays an obstacle |
+
+    Events come from the scenario (``"events"`` in its file), the ``events`` option
+    and the random options (``random_obstacles``, ``random_goal_changes``,
+    ``random_failures`` in ``random_event_window``), drawn at ``reset(seed=...)``. A
+    user-given obstacle that would appear on top of a drone raises ``ValueError`` at
+    that step (a random one is dropped). ``world()`` returns the world as it is now
+    ([`World`][tsymp_env.events.World]: state, current goals, live and disabled drones,
+    present obstacles; ``world().from_now()`` is the planning problem from here).
 
     ## Starting State
 
@@ -192,6 +211,8 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
     - ``collision_penalty``: penalty per step in collision (default 1.0).
     - ``terminal_position_weight``: weight of |w - g|^2 at the last step (default 10.0).
     - ``terminal_velocity_weight``: weight of |v - v_g|^2 at the last step (default 1.0).
+    - ``events``, ``random_obstacles``, ``random_goal_changes``, ``random_failures``,
+      ``random_event_window``, ``random_obstacle_radius``: see Events.
     - ``options``: all of the settings above at once, an
       [`EnvOptions`][tsymp_env.options.EnvOptions] (keyword arguments given beside it
       override its fields). Every setting is declared and validated there, once; the
@@ -199,7 +220,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version; events added without changing episodes that have none.
     """
 
     metadata = {"name": "drone_swarm_v0", "render_modes": list(RENDER_MODES),
@@ -423,47 +444,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         if not self.agents:
             raise RuntimeError("step() called after the episode ended (no live agents); "
                                "call reset() to start a new episode")
-        if not isinstance(actions, Mapping):
-            raise TypeError(f"`actions` must be a dict {{agent: action}}, got "
-                            f"{type(actions).__name__}")
-        if len(actions) != len(self.agents) or any(a not in actions for a in self.agents):
-            for a in actions:
-                if a not in self.agent_name_mapping:
-                    raise KeyError(f"unknown agent {a!r} in actions; agents are "
-                                   f"drone_0 .. drone_{self.scenario.n_agents - 1}")
-                if a not in self.agents:
-                    raise KeyError(f"agent {a!r} has left the episode (terminated or "
-                                   f"truncated); give actions only for env.agents")
-            missing = [a for a in self.agents if a not in actions]
-            raise KeyError(f"missing action for live agent(s) {missing[:5]}"
-                           f"{' ...' if len(missing) > 5 else ''}")
-        d = self.scenario.dim
-        try:
-            live_u = np.array([actions[a] for a in self.agents], dtype=np.float64)
-        except (TypeError, ValueError):
-            live_u = None
-        if live_u is None or live_u.shape != (len(self.agents), d):
-            for a in self.agents:
-                try:
-                    u = np.asarray(actions[a], dtype=np.float64)
-                except (TypeError, ValueError) as err:
-                    raise ValueError(f"action of {a!r} must be a numeric array of shape ({d},), "
-                                     f"got {actions[a]!r}") from err
-                if u.shape != (d,):
-                    raise ValueError(f"action of {a!r} must have shape ({d},), got shape "
-                                     f"{u.shape}: {actions[a]!r}")
-            live_u = np.stack([np.asarray(actions[a], np.float64) for a in self.agents])
-        if not np.all(np.isfinite(live_u)):
-            bad = int(np.flatnonzero(~np.all(np.isfinite(live_u), axis=-1))[0])
-            raise ValueError(f"action of {self.agents[bad]!r} must be finite, got "
-                             f"{np.asarray(actions[self.agents[bad]]).tolist()!r}")
-        a_max = self.scenario.max_acceleration
-        live_u = np.clip(live_u, -a_max, a_max).astype(np.float32)  # documented clipping
-        if len(self.agents) == self.scenario.n_agents:
-            return live_u
-        full = np.zeros((self.scenario.n_agents, d), np.float32)
-        full[self._live] = live_u
-        return full
+        return actions_to_array(actions, self.agents, self._live, self.scenario)
 
     def _unpack(self, packed: np.ndarray, live: np.ndarray) -> tuple[dict, ...]:
         od = self._core.obs_dim

@@ -147,10 +147,30 @@ def collision_steps(scenario: Scenario, positions: np.ndarray) -> int:
 
 
 def terminal_errors(scenario: Scenario, final_positions: np.ndarray,
-                    final_velocities: np.ndarray) -> dict[str, float]:
-    """Largest distance to goal and largest goal-velocity error over the drones at T."""
-    pos = np.linalg.norm(np.asarray(final_positions) - scenario.goals, axis=-1)
-    vel = np.linalg.norm(np.asarray(final_velocities) - scenario.goal_velocities, axis=-1)
+                    final_velocities: np.ndarray, *, goals: np.ndarray | None = None,
+                    goal_velocities: np.ndarray | None = None,
+                    agents: np.ndarray | None = None) -> dict[str, float | None]:
+    """Largest distance to goal and largest goal-velocity error over the drones at T.
+
+    Args:
+        scenario: The scenario (its goals unless `goals` is given).
+        final_positions: Shape (n_agents, dim).
+        final_velocities: Shape (n_agents, dim).
+        goals: The goals to measure against (e.g. the ones current at T after goal
+            changes), shape (n_agents, dim); None for the scenario's.
+        goal_velocities: The same for the goal velocities.
+        agents: Which drones count, bool (n_agents,) (e.g. not the disabled ones); None
+            for all. With none counted, both errors are None.
+    """
+    goals = scenario.goals if goals is None else np.asarray(goals)
+    goal_velocities = (scenario.goal_velocities if goal_velocities is None
+                       else np.asarray(goal_velocities))
+    pos = np.linalg.norm(np.asarray(final_positions) - goals, axis=-1)
+    vel = np.linalg.norm(np.asarray(final_velocities) - goal_velocities, axis=-1)
+    if agents is not None:
+        pos, vel = pos[np.asarray(agents, bool)], vel[np.asarray(agents, bool)]
+        if not pos.size:
+            return {"terminal_error": None, "terminal_velocity_error": None}
     return {"terminal_error": float(pos.max()), "terminal_velocity_error": float(vel.max())}
 
 

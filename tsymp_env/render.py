@@ -6,7 +6,8 @@ array; 3-D scenarios are drawn as two orthogonal projections side by side (x-y s
 from above, x-z seen from the side). It works headless (``SDL_VIDEODRIVER=dummy``):
 frames are drawn on an off-screen surface and a window is opened only by
 :meth:`Renderer.show` (``render_mode="human"``). :func:`save_trajectory_gif` animates
-a whole trajectory, for example a planner's plan.
+a whole trajectory, for example a planner's plan. Events show as they fire: an
+obstacle appears, a goal marker moves, a disabled drone turns grey.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ _BACKGROUND = (250, 250, 250)
 _WALL = (40, 40, 40)
 _OBSTACLE = (150, 150, 160)
 _TEXT = (20, 20, 20)
+_DISABLED = (120, 120, 120)
 _MARGIN = 0.06  # of the drawn extent, on every side
 
 
@@ -96,6 +98,7 @@ class Renderer:
         self.height = max(h for _, h in self._panel_sizes)
         self._colours = agent_colours(scenario.n_agents)
         self._background = self._draw_static()
+        self._bare = self._draw_static(goals=False)
         self._window = None
         self._clock = None
 
@@ -111,7 +114,7 @@ class Renderer:
     def _radius_px(self, r: float) -> int:
         return max(1, int(round(r * self._scale)))
 
-    def _draw_static(self) -> Any:
+    def _draw_static(self, goals: bool = True) -> Any:
         pg, s = self._pg, self.scenario
         surf = pg.Surface((self.width, self.height))
         surf.fill(_BACKGROUND)
@@ -129,14 +132,19 @@ class Renderer:
                 self._draw_obstacle(surf, o, p)
             label = "x-y" if len(self._axes) == 1 else ("x-y (top)", "x-z (side)")[p]
             surf.blit(self._font.render(label, True, _TEXT), (x0 + 6, self.height - 22))
-        for i, g in enumerate(s.goals):
+        if goals:
+            self._draw_goals(surf, s.goals)
+        return surf
+
+    def _draw_goals(self, surf: Any, goals: np.ndarray) -> None:
+        pg, s = self._pg, self.scenario
+        for i, g in enumerate(goals):
             for p in range(len(self._axes)):
                 x, y = self._to_pixels(g, p)
                 r = max(3, self._radius_px(s.radius))
                 col = tuple(int(c) for c in self._colours[i])
                 pg.draw.line(surf, col, (x - r, y - r), (x + r, y + r), 2)
                 pg.draw.line(surf, col, (x - r, y + r), (x + r, y - r), 2)
-        return surf
 
     def _draw_obstacle(self, surf: Any, o: Any, panel: int) -> None:
         pg = self._pg
@@ -156,7 +164,8 @@ class Renderer:
 
     # ------------------------------------------------------------- frames
     def draw(self, positions: np.ndarray, time: float,
-             trails: np.ndarray | None = None) -> np.ndarray:
+             trails: np.ndarray | None = None, *, goals: np.ndarray | None = None,
+             disabled: np.ndarray | None = None, obstacles: tuple = ()) -> np.ndarray:
         """One frame.
 
         Args:
@@ -164,6 +173,9 @@ class Renderer:
             time: Time stamp to print.
             trails: Earlier positions, oldest first, shape (K, n_agents, dim), drawn as
                 lines fading towards the background with age.
+            goals: Current goals, shape (n_agents, dim); None for the scenario's.
+            disabled: Disabled drones (drawn grey), bool (n_agents,); None for none.
+            obstacles: Obstacles that appeared (drawn beside the scenario's).
 
         Returns:
             RGB image, uint8 (height, width, 3).
@@ -173,7 +185,12 @@ class Renderer:
         if positions.shape != (s.n_agents, s.dim):
             raise ValueError(f"`positions` must have shape ({s.n_agents}, {s.dim}), "
                              f"got {positions.shape}")
-        surf = self._background.copy()
+        surf = (self._background if goals is None else self._bare).copy()
+        for o in obstacles:
+            for p in range(len(self._axes)):
+                self._draw_obstacle(surf, o, p)
+        if goals is not None:
+            self._draw_goals(surf, np.asarray(goals, np.float64))
         bg = np.array(_BACKGROUND, np.float64)
         if trails is not None and len(trails) > 1:
             trails = np.asarray(trails, np.float64)
@@ -196,7 +213,8 @@ class Renderer:
                 depth = positions[:, 2] if p == 0 else -positions[:, 1]
                 order = np.argsort(depth, kind="stable")
             for i in order:
-                pg.draw.circle(surf, self._colours[i], px[i], r)
+                grey = disabled is not None and disabled[i]
+                pg.draw.circle(surf, _DISABLED if grey else self._colours[i], px[i], r)
         stamp = self._font.render(f"{s.name}   t = {time:6.2f} / {s.horizon:g}", True, _TEXT)
         surf.blit(stamp, (6, 4))
         return np.ascontiguousarray(pg.surfarray.array3d(surf).transpose(1, 0, 2))
@@ -223,7 +241,7 @@ class Renderer:
 
 def save_trajectory_gif(scenario: Scenario, times: np.ndarray, positions: np.ndarray,
                         path: str | os.PathLike[str], *, fps: int = 20, max_frames: int = 120,
-                        size: int = 384, trail: float = 0.25) -> str:
+                        size: int = 384, trail: float = 0.25, events: tuple = ()) -> str:
     """Writes an animated GIF of a trajectory.
 
     Args:
@@ -235,6 +253,8 @@ def save_trajectory_gif(scenario: Scenario, times: np.ndarray, positions: np.nda
         max_frames: Frames drawn at most (samples are thinned evenly, last one kept).
         size: Panel height in pixels.
         trail: Length of the fading trail as a fraction of the whole trajectory.
+        events: Events of the episode (:mod:`tsymp_env.events`), shown from their time on
+            (appearing obstacles, moving goal markers, grey disabled drones).
 
     Returns:
         The path written.
@@ -266,7 +286,29 @@ def save_trajectory_gif(scenario: Scenario, times: np.ndarray, positions: np.nda
         first = max(0, k - span)
         past = positions[np.unique(np.linspace(first, k, min(24, k - first + 1)).round()
                                    .astype(int))]
-        frames.append(renderer.draw(positions[k], float(times[k]), trails=past))
+        frames.append(renderer.draw(positions[k], float(times[k]), trails=past,
+                                    **_event_state(scenario, events, float(times[k]))))
     path = os.fspath(path)
     imageio.mimsave(path, frames, duration=1000.0 / fps, loop=0)
     return path
+
+
+def _event_state(scenario: Scenario, events: tuple, time: float) -> dict[str, Any]:
+    """The draw arguments of the world at `time` under `events` (none without events)."""
+    if not events:
+        return {}
+    from tsymp_env.events import FIRE_TOLERANCE, AddObstacle, Disable, SetGoal
+
+    goals = np.array(scenario.goals)
+    disabled = np.zeros(scenario.n_agents, bool)
+    obstacles = []
+    for e in sorted(events, key=lambda e: e.time):
+        if e.time > time + FIRE_TOLERANCE:
+            break
+        if isinstance(e, AddObstacle):
+            obstacles.append(e.obstacle)
+        elif isinstance(e, SetGoal):
+            goals[e.agent] = e.goal
+        elif isinstance(e, Disable):
+            disabled[e.agent] = True
+    return {"goals": goals, "disabled": disabled, "obstacles": tuple(obstacles)}

@@ -20,6 +20,7 @@ from planners.extras import require_extra
 from planners.plan import Plan, load_plan
 from planners.policies.replanners import REPLANNERS
 from planners.registry import PLANNERS
+from tsymp_env.events import load_events
 from tsymp_env.scenario import Scenario
 
 __all__ = ["POLICY_BUILDERS", "register", "run"]
@@ -75,6 +76,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                              "IPOPT baseline warm-started from the plan (default tsympocnet)")
     parser.add_argument("--replan-steps", type=int, default=300,
                         help="replan: TSympOCNet Adam steps per re-plan (default 300)")
+    parser.add_argument("--events", default=None, metavar="FILE.json",
+                        help="a JSON list of events (obstacles appearing, goal changes, "
+                             "failures) added to the scenario's own; the scoring uses the "
+                             "world as it was at each step")
     parser.add_argument("--gif", default=None, metavar="OUT.gif",
                         help="write the first episode as an animated GIF")
     parser.add_argument("--out", default=None, metavar="DIR",
@@ -123,7 +128,9 @@ def run(args: argparse.Namespace) -> int:
     if (args.plan is None) == (args.model is None):
         raise ValueError("give exactly one of --plan PLAN or --model DIR")
     if args.model is not None:
-        require_extra("rl", "stable_baselines3", "torch", feature="--model")
+        from planners.rl.policy import require_run_extra  # SB3 or RLlib, from run.json
+
+        require_run_extra(args.model)
     elif args.policy == "replan" and PLANNERS[args.replanner].extra:
         require_extra(PLANNERS[args.replanner].extra, feature=f"--replanner {args.replanner}")
     if args.gif:
@@ -142,7 +149,8 @@ def run(args: argparse.Namespace) -> int:
     config = EvaluationConfig(episodes=args.episodes, seed=args.seed,
                               action_noise=args.action_noise, wind=args.wind,
                               start_jitter=args.start_jitter, goal_tolerance=args.goal_tolerance,
-                              view=args.view)
+                              view=args.view,
+                              events=load_events(args.events) if args.events else ())
     if args.wind is not None and len(args.wind) != scenario.dim:
         raise ValueError(f"--wind must have {scenario.dim} components for the {scenario.dim}-D "
                          f"scenario {scenario.name!r}, got {len(args.wind)}")
@@ -153,7 +161,8 @@ def run(args: argparse.Namespace) -> int:
     path = write_evaluation(report, out, policy=args.policy, **source)
     a = report["aggregate"]
     print(f"{args.policy} on {scenario.name}: {config.episodes} episode(s), action noise "
-          f"{config.action_noise}, wind {config.wind}, start jitter {config.start_jitter}")
+          f"{config.action_noise}, wind {config.wind}, start jitter {config.start_jitter}"
+          + (f", {len(config.events)} event(s) from {args.events}" if config.events else ""))
     print(f"  success rate        {a['success_rate']:.2f}  (tolerance {config.goal_tolerance})")
     for key, label in (("terminal_error", "terminal error"), ("cost_control", "control cost"),
                        ("min_clearance", "min clearance"), ("collision_steps", "collisions"),

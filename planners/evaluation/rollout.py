@@ -15,6 +15,15 @@ The rolled-out trajectory is read from the environment's true state
 radius, whatever margin the plan was made with. Disturbances (Gaussian action
 noise, constant wind, start jitter) are the environment's, seeded by
 ``reset(seed=seed + episode)``.
+
+With events (``EvaluationConfig(events=...)``, the scenario's own or random ones), an
+episode is scored against the world as it was: the Rollout records the environment's
+own per-step clearances and collisions (against the drones present, disabled ones
+included, and the obstacles present at that step), so ``collision_steps`` and
+``min_clearance`` are the environment's; the terminal errors are measured against the
+goals current at T; a disabled drone counts as neither a success nor a collision after
+it fails. Success: every drone that is not disabled within ``goal_tolerance`` of its
+current goal at T, no collision, and at least one such drone.
 """
 
 from __future__ import annotations
@@ -29,17 +38,18 @@ import numpy as np
 
 from tsymp_env.atomic_io import write_json
 from tsymp_env.checks import check_choice, check_float, check_int
-from tsymp_env.metrics import trajectory_metrics
+from tsymp_env.events import event_from_dict
+from tsymp_env.metrics import terminal_errors, trajectory_metrics
 from tsymp_env.options import EnvOptions
 from tsymp_env.scenario import Scenario
 
 __all__ = ["EvaluationConfig", "Rollout", "aggregate", "evaluate_policy", "make_env", "rollout",
-           "score_rollout", "write_evaluation"]
+           "score_rollout", "step_record", "world_scores", "write_evaluation"]
 
 VIEWS = ("parallel", "gym")
 _ENV = EnvOptions()  # the environment's defaults
 #: The fields of `EvaluationConfig` that are environment settings (`EnvOptions`).
-_ENV_FIELDS = ("dt", "n_substeps", "action_noise", "wind", "start_jitter")
+_ENV_FIELDS = ("dt", "n_substeps", "action_noise", "wind", "start_jitter", "events")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,6 +66,7 @@ class EvaluationConfig:
         view: "parallel" (``policy(obs_dict)``) or "gym" (``policy.predict(obs)``).
         dt: Environment step (None: the environment's default T / 200).
         n_substeps: RK4 substeps per step.
+        events: Events added to the scenario's own (:mod:`tsymp_env.events`), a tuple.
     """
 
     episodes: int = 20
@@ -67,6 +78,7 @@ class EvaluationConfig:
     view: str = "parallel"
     dt: float | None = _ENV.dt
     n_substeps: int = _ENV.n_substeps
+    events: tuple = _ENV.events
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "episodes", check_int("episodes", self.episodes, minimum=1))
@@ -122,6 +134,14 @@ class Rollout(NamedTuple):
         running_cost: The environment's running cost of the episode.
         policy_seconds: Wall time of the policy's calls, per step, shape (K - 1,).
         env_seconds: Wall time of ``env.step``, per step, shape (K - 1,).
+        clearance: The environment's clearance of each drone at each sample (to the
+            drones and obstacles present then), NaN where the drone was not flying,
+            shape (K, n_agents).
+        collided: The environment's collisions, bool (K, n_agents).
+        goals: The goals current at the end, shape (n_agents, dim).
+        goal_velocities: The goal velocities current at the end, shape (n_agents, dim).
+        disabled: The drones disabled by the end, bool (n_agents,).
+        events: The events that fired during the episode, in order.
     """
 
     times: np.ndarray
@@ -131,6 +151,30 @@ class Rollout(NamedTuple):
     running_cost: float
     policy_seconds: np.ndarray
     env_seconds: np.ndarray
+    clearance: np.ndarray | None = None
+    collided: np.ndarray | None = None
+    goals: np.ndarray | None = None
+    goal_velocities: np.ndarray | None = None
+    disabled: np.ndarray | None = None
+    events: tuple = ()
+
+
+def step_record(info: Any, par: Any, view: str) -> tuple[np.ndarray, np.ndarray, list]:
+    """(clearance with NaN where not flying, collided, fired event dicts) of one sample."""
+    m = par.scenario.n_agents
+    clearance, collided = np.full(m, np.nan), np.zeros(m, bool)
+    if view == "gym":
+        flying = np.asarray(info.get("flying", np.ones(m, bool)), bool)
+        clearance = np.where(flying, np.asarray(info.get("clearance", clearance), float), np.nan)
+        collided = np.asarray(info.get("collided", collided), bool) & flying
+        return clearance, collided, list(info.get("events", ()))
+    fired: list = []
+    for agent, i in info.items():
+        if not i.get("disabled") and "clearance" in i:
+            k = par.agent_name_mapping[agent]
+            clearance[k], collided[k] = i["clearance"], i["collided"]
+        fired = list(i.get("events", fired))
+    return clearance, collided, fired
 
 
 def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Rollout:
@@ -152,15 +196,17 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Roll
                         f"{type(policy).__name__}")
     par = parallel_env_of(env)
     a_max = par.scenario.max_acceleration
-    obs, _ = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed)
     if callable(getattr(policy, "reset", None)):
         policy.reset()
     states, controls, t_policy, t_env = [par.state()], [], [], []
+    records = [step_record(info, par, view)]
     recurrent, first = None, True
     while True:
         start = time.perf_counter()
-        if view == "parallel":
-            actions = policy(obs)
+        if view == "parallel":  # drones that just left (disabled, crashed) get no action
+            actions = {a: u for a, u in policy(obs).items() if a in par.agent_name_mapping
+                       and a in par.agents}
             u = np.array([np.asarray(actions[a], np.float64) for a in par.agents])
         else:
             action, recurrent = policy.predict(obs, state=recurrent,
@@ -177,6 +223,7 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Roll
         out = env.step(actions)
         t_env.append(time.perf_counter() - start)
         states.append(par.state())
+        records.append(step_record(out[4], par, view))
         first = False
         if view == "parallel":
             obs = out[0]
@@ -189,10 +236,17 @@ def rollout(policy: Any, env: Any, *, seed: int, view: str = "parallel") -> Roll
     x = np.array(states)
     m, d = par.scenario.n_agents, par.scenario.dim
     controls.append(controls[-1])
+    world = par.world() if callable(getattr(par, "world", None)) else None
     return Rollout(times=x[:, -1], positions=x[:, : m * d].reshape(-1, m, d),
                    velocities=x[:, m * d: 2 * m * d].reshape(-1, m, d),
                    controls=np.array(controls), running_cost=par.running_cost,
-                   policy_seconds=np.array(t_policy), env_seconds=np.array(t_env))
+                   policy_seconds=np.array(t_policy), env_seconds=np.array(t_env),
+                   clearance=np.array([r[0] for r in records]),
+                   collided=np.array([r[1] for r in records]),
+                   goals=None if world is None else world.goals,
+                   goal_velocities=None if world is None else world.goal_velocities,
+                   disabled=None if world is None else world.disabled,
+                   events=tuple(event_from_dict(e) for r in records for e in r[2]))
 
 
 def score_rollout(scenario: Scenario, flown: Rollout, goal_tolerance: float) -> dict[str, Any]:
@@ -205,12 +259,37 @@ def score_rollout(scenario: Scenario, flown: Rollout, goal_tolerance: float) -> 
     """
     out = trajectory_metrics(scenario, flown.times, flown.positions, flown.velocities,
                              flown.controls)
+    if flown.events:  # the world changed: score against the world as it was
+        out.update(world_scores(scenario, flown))
     out["running_cost"] = float(flown.running_cost)
     out["reached_time"] = float(flown.times[-1])
-    out["success"] = bool(out["collision_steps"] == 0 and out["terminal_error"] <= goal_tolerance
+    out["success"] = bool(out["collision_steps"] == 0 and out["terminal_error"] is not None
+                          and out["terminal_error"] <= goal_tolerance
                           and abs(flown.times[-1] - scenario.horizon) < 1e-6)
     out["policy_seconds_per_step"] = float(np.mean(flown.policy_seconds))
     out["env_seconds_per_step"] = float(np.mean(flown.env_seconds))
+    return out
+
+
+def world_scores(scenario: Scenario, flown: Rollout) -> dict[str, Any]:
+    """The scores an episode with events gets from the world as it was.
+
+    ``min_clearance`` and ``collision_steps`` from the environment's own per-step
+    clearances (drones and obstacles present at each step, disabled drones included,
+    a disabled drone's own samples excluded after it fails); the terminal errors
+    against the goals current at T over the drones not disabled; ``events_fired`` and
+    ``disabled`` (counts).
+    """
+    c = np.where(np.isnan(flown.clearance), np.inf, flown.clearance)
+    lowest = float(np.min(c)) if c.size else float("inf")
+    disabled = np.zeros(flown.positions.shape[1], bool) if flown.disabled is None \
+        else np.asarray(flown.disabled, bool)
+    out = {"min_clearance": lowest if np.isfinite(lowest) else None,
+           "collision_steps": int(np.sum(flown.collided)),
+           "events_fired": len(flown.events), "disabled": int(disabled.sum())}
+    out.update(terminal_errors(scenario, flown.positions[-1], flown.velocities[-1],
+                               goals=flown.goals, goal_velocities=flown.goal_velocities,
+                               agents=~disabled))
     return out
 
 
@@ -267,10 +346,12 @@ def evaluate_policy(policy: Any, scenario: Scenario, config: EvaluationConfig, *
                 from tsymp_env.render import save_trajectory_gif
 
                 os.makedirs(os.path.dirname(os.path.abspath(gif)), exist_ok=True)
-                save_trajectory_gif(scenario, flown.times, flown.positions, gif)
+                save_trajectory_gif(scenario, flown.times, flown.positions, gif,
+                                    events=flown.events)
     finally:
         env.close()
-    return {"config": asdict(config), "scenario": scenario.name,
+    record = asdict(config) | {"events": [e.to_dict() for e in config.events]}
+    return {"config": record, "scenario": scenario.name,
             "episodes": episodes, "aggregate": aggregate(episodes)}
 
 
