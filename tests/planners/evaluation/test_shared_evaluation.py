@@ -96,7 +96,6 @@ def test_gym_view_with_predict_scores_the_same_as_the_parallel_view():
                               else pytest.approx(value, rel=1e-6, abs=1e-9)), key
 
 
-@pytest.mark.slow  # importing torch alone takes seconds on a busy 2-core machine
 def test_an_sb3_model_evaluates_through_the_same_code():
     sb3 = needs_extra("stable_baselines3", "rl")
     from tsymp_env.gym_env import DroneSwarmGymEnv
@@ -106,6 +105,17 @@ def test_an_sb3_model_evaluates_through_the_same_code():
     report = evaluate_policy(model, scenario, EvaluationConfig(episodes=2, view="gym"))
     assert len(report["episodes"]) == 2
     assert np.isfinite(report["aggregate"]["cost_control"]["mean"])
+    # the same flight by hand: the model's joint action times max_acceleration, in the
+    # environment the evaluation builds (seed 0, dt T / 200)
+    env = DroneSwarmEnv(scenario)
+    obs, _ = env.reset(seed=0)
+    while env.agents:
+        joint = np.concatenate([obs[a] for a in env.possible_agents])
+        a = np.clip(model.predict(joint, deterministic=True)[0], -1, 1).reshape(2, 2)
+        obs = env.step({n: a[i] * scenario.max_acceleration
+                        for i, n in enumerate(env.possible_agents)})[0]
+    final = np.linalg.norm(env.positions - scenario.goals, axis=-1).max()
+    assert report["episodes"][0]["terminal_error"] == pytest.approx(final, rel=1e-5)
 
 
 def test_a_predict_only_object_works_and_views_check_the_policy():
