@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow lint bench docs clean
+.PHONY: demo test test-slow test-floors lint bench docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -22,6 +22,21 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m slow
+
+# `make test-floors`: the lowest supported versions (.ci/floors.txt, pyproject.toml's lower
+# bounds) in their own venv; the environment and RL tests and a planner smoke test.
+FLOORS_VENV := .venv-floors
+FLOORS_TESTS := tests/env tests/planners/rl tests/planners/test_plan_file_round_trip.py \
+	tests/planners/tsympocnet/test_network_symplectic.py
+
+$(FLOORS_VENV)/.installed: .ci/floors.txt pyproject.toml
+	$(PYTHON) -m venv $(FLOORS_VENV) || python3 -m venv $(FLOORS_VENV)
+	$(FLOORS_VENV)/bin/python -m pip install --quiet -c .ci/floors.txt -e ".[render,dev,rl]"
+	$(FLOORS_VENV)/bin/python -m pip check
+	touch $@
+
+test-floors: $(FLOORS_VENV)/.installed
+	SDL_VIDEODRIVER=dummy $(FLOORS_VENV)/bin/python -m pytest -q $(FLOORS_TESTS)
 
 # `make docs`: the guide and the API reference (mkdocs + mkdocstrings) into site/.
 $(VENV)/.installed-docs: $(BIN)/python pyproject.toml

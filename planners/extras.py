@@ -24,6 +24,7 @@ EXTRAS: dict[str, tuple[tuple[str, str], ...]] = {
     "render": (("imageio", "imageio"), ("matplotlib", "matplotlib")),
     "rl": (("stable-baselines3", "stable_baselines3"), ("supersuit", "supersuit"),
            ("torch", "torch")),
+    "rllib": (("ray", "ray"), ("torch", "torch")),
     "ipopt": (("casadi", "casadi"),),
     "dev": (("pytest", "pytest"), ("ruff", "ruff"), ("hypothesis", "hypothesis")),
     "docs": (("mkdocs", "mkdocs"), ("mkdocstrings", "mkdocstrings")),

@@ -3,7 +3,7 @@
 Every method is flown by :func:`planners.evaluation.evaluate_policy` with the same
 :class:`~planners.evaluation.EvaluationConfig` (episodes, seeds, disturbances): a plan as
 replay and LQR tracking policies (``--plan``), an SB3 run from ``tsymp train-rl``
-(``--model``) through ``predict`` on the Gymnasium view. The table has, per method:
+(``--model``, SB3 or RLlib) through ``predict`` on the Gymnasium view. The table has, per method:
 success rate, collisions, control cost, terminal error, the compute it took to obtain
 the policy (planning or training wall time) and the policy's time per step.
 """
@@ -51,7 +51,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     require_extra("render", "matplotlib", feature="the bar chart compare.png")
     if args.model:
-        require_extra("rl", "stable_baselines3", "torch", feature="--model")
+        from planners.rl.policy import require_run_extra
+
+        for model in args.model:
+            require_run_extra(model)
     scenario = scenario_from_args(args)
     if args.wind is not None and len(args.wind) != scenario.dim:
         raise ValueError(f"--wind must have {scenario.dim} components for {scenario.name!r}, "

@@ -1,4 +1,4 @@
-"""``tsymp train-rl``: train a PPO or SAC agent (stable-baselines3) on a scenario."""
+"""``tsymp train-rl``: train a PPO or SAC agent (stable-baselines3 or RLlib) on a scenario."""
 
 from __future__ import annotations
 
@@ -12,15 +12,26 @@ __all__ = ["register", "run"]
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
-        "train-rl", help="train a PPO or SAC agent (stable-baselines3) on a scenario",
+        "train-rl", help="train a PPO or SAC agent (stable-baselines3 or RLlib) on a scenario",
         description="Train PPO or SAC on the drone-swarm environment, decentralised with "
                     "parameter sharing (--mode shared, one policy for every drone) or "
                     "centralised (--mode central, the Gymnasium view). Writes DIR/model.zip, "
                     "vecnormalize.pkl, run.json (scenario, reward settings, seeds), "
                     "scenario.json, monitor.csv and training_curve.png. Needs the `rl` and "
-                    "`render` extras.")
+                    "`render` extras. With --backend rllib: one shared policy through "
+                    "RLlib's multi-agent API, on a local Ray or the cluster at --address; "
+                    "writes DIR/checkpoint (RLlib's format), run.json, scenario.json and "
+                    "progress.csv. Needs the `rllib` extra.")
     add_scenario_arguments(parser)
     parser.add_argument("--algo", choices=("ppo", "sac"), required=True)
+    parser.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
+                        help="stable-baselines3 (extra rl) or RLlib (extra rllib) (default sb3)")
+    parser.add_argument("--num-env-runners", type=int, default=0, metavar="N",
+                        help="rllib: remote sampling actors (default 0: the driver samples)")
+    parser.add_argument("--num-learners", type=int, default=0, metavar="N",
+                        help="rllib: remote learner actors (default 0: the driver learns)")
+    parser.add_argument("--address", default=None, metavar="HOST:PORT",
+                        help="rllib: address of a running Ray cluster (default: a local Ray)")
     parser.add_argument("--timesteps", type=int, default=300_000, metavar="N",
                         help="training timesteps, one per drone-step in mode shared "
                              "(default 300000)")
@@ -40,7 +51,37 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _run_rllib(args: argparse.Namespace) -> int:
+    if args.mode != "shared" or args.resume:
+        raise ValueError("--backend rllib trains mode shared from scratch; --mode central and "
+                         "--resume are options of --backend sb3")
+    require_extra("rllib", "ray", "torch", feature="--backend rllib")
+    from planners.rl.rllib import train_rllib
+    from planners.rl.train import RLConfig
+
+    scenario = scenario_from_args(args)
+    out = args.out or f"runs/rl/{scenario.name}_{args.algo}_rllib"
+    run_info = train_rllib(scenario, algo=args.algo, timesteps=args.timesteps, seed=args.seed,
+                           out_dir=out, config=RLConfig(n_copies=args.n_copies),
+                           time_budget_s=args.time_budget,
+                           num_env_runners=args.num_env_runners,
+                           num_learners=args.num_learners, address=args.address,
+                           progress=not args.no_progress)
+    print(f"trained {args.algo} (RLlib, shared) on {scenario.name}: "
+          f"{run_info['total_timesteps']} drone-steps in {run_info['training_seconds']:.1f} s "
+          f"(seed {args.seed}, {args.num_env_runners} env runner(s), {args.num_learners} "
+          f"learner(s))")
+    print(f"wrote {out}/checkpoint, run.json, progress.csv")
+    print(f"evaluate: tsymp evaluate --model {out}")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    if args.backend == "rllib":
+        return _run_rllib(args)
+    if args.num_env_runners or args.num_learners or args.address is not None:
+        raise ValueError("--num-env-runners, --num-learners and --address are options of "
+                         "--backend rllib")
     # Checked before training: the curve (matplotlib) is drawn only once training ends.
     require_extra("rl", "stable_baselines3", "torch")
     require_extra("render", "matplotlib")

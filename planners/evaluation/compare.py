@@ -69,7 +69,7 @@ def compare_methods(scenario: Scenario, *, plans: list[str] = (), models: list[s
     Args:
         scenario: The environment's scenario (every plan and run must match it).
         plans: plan.npz files or directories written by ``tsymp plan``.
-        models: Run directories written by ``tsymp train-rl``.
+        models: Run directories written by ``tsymp train-rl`` (SB3 or RLlib).
         config: The evaluation (view is set per method); default 20 episodes.
 
     Returns:
@@ -97,7 +97,7 @@ def compare_methods(scenario: Scenario, *, plans: list[str] = (), models: list[s
         source = {"model": os.path.relpath(path), "seed": run["seed"],
                   "segment_seeds": [s["seed"] for s in run["segments"]],
                   "timesteps": run["total_timesteps"]}
-        rows.append(_row(f"{policy.algo.upper()} ({policy.mode})", report,
+        rows.append(_row(policy.label, report,
                          policy.training_seconds, source))
     return rows
 

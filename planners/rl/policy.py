@@ -1,4 +1,5 @@
-"""A trained stable-baselines3 run (``tsymp train-rl``) as a policy of the shared evaluation."""
+"""A trained run of ``tsymp train-rl`` as a policy of the shared evaluation (SB3; RLlib in
+:mod:`planners.rl.rllib_policy`)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,13 @@ import numpy as np
 
 from tsymp_env.scenario import Scenario
 
-__all__ = ["RUN_FORMAT", "SB3Policy", "load_policy"]
+__all__ = ["BACKEND_EXTRAS", "RUN_FORMAT", "SB3Policy", "load_policy", "require_run_extra",
+           "run_backend"]
 
 RUN_FORMAT = "tsymp-rl-run"
+#: backend of a run -> (extra, modules it needs to load the run).
+BACKEND_EXTRAS: dict[str, tuple[str, ...]] = {"sb3": ("rl", "stable_baselines3", "torch"),
+                                              "rllib": ("rllib", "ray", "torch")}
 
 
 class SB3Policy:
@@ -78,17 +83,31 @@ class SB3Policy:
                 deterministic: bool = True) -> tuple[np.ndarray, Any]:
         m, d = self.scenario.n_agents, self.scenario.dim
         obs = np.asarray(observation, np.float32)
-        size = self.model.observation_space.shape[0] * (m if self.mode == "shared" else 1)
+        size = self._input_size * (m if self.mode == "shared" else 1)
         if obs.ndim not in (1, 2) or obs.shape[-1] != size:
             raise ValueError(f"`observation` must be the joint observation of shape ({size},) "
                              f"or (batch, {size}) for {self.scenario.name!r}, got {obs.shape}")
         joint = obs.reshape(-1, size)
         rows = joint.reshape(-1, size // m) if self.mode == "shared" else joint
+        action = np.asarray(self._act(rows, deterministic), np.float32)
+        action = action.reshape(joint.shape[0], m * d)
+        return (action[0] if obs.ndim == 1 else action), state
+
+    @property
+    def _input_size(self) -> int:
+        """Length of one network input (a drone's observation, or the joint one)."""
+        return self.model.observation_space.shape[0]
+
+    @property
+    def label(self) -> str:
+        """The method's name in comparison tables, e.g. "PPO (shared)"."""
+        return f"{self.algo.upper()} ({self.mode})"
+
+    def _act(self, rows: np.ndarray, deterministic: bool) -> np.ndarray:
+        """The network's actions in [-1, 1] for `rows` of network inputs."""
         if self._norm is not None:
             rows = self._norm.normalize_obs(rows)
-        action, _ = self.model.predict(rows, deterministic=deterministic)
-        action = np.asarray(action, np.float32).reshape(joint.shape[0], m * d)
-        return (action[0] if obs.ndim == 1 else action), state
+        return self.model.predict(rows, deterministic=deterministic)[0]
 
     def __call__(self, observations: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         a_max = self.scenario.max_acceleration
@@ -101,6 +120,45 @@ class SB3Policy:
         return {a: u[i].astype(np.float32) for i, a in enumerate(agents)}
 
 
+def run_backend(run_dir: str | os.PathLike[str]) -> str:
+    """The backend that wrote the run in `run_dir`: "sb3" or "rllib" (``run.json``'s
+    ``backend``; runs written before RLlib existed have none and are SB3's).
+
+    Raises:
+        FileNotFoundError: Without ``run.json`` in `run_dir`.
+        ValueError: On an unknown backend.
+    """
+    path = os.path.join(os.fspath(run_dir), "run.json")
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"--model: no run.json in {os.fspath(run_dir)!r}; give a "
+                                f"directory written by `tsymp train-rl`")
+    with open(path, encoding="utf-8") as f:
+        backend = json.load(f).get("backend", "sb3")
+    if backend not in BACKEND_EXTRAS:
+        raise ValueError(f"{path}: `backend` must be one of {sorted(BACKEND_EXTRAS)}, got "
+                         f"{backend!r}")
+    return backend
+
+
+def require_run_extra(run_dir: str | os.PathLike[str], feature: str = "--model") -> str:
+    """Checks that the extra of the run's backend is installed; returns the backend.
+
+    Raises:
+        planners.extras.MissingExtraError: When it is not.
+    """
+    from planners.extras import require_extra
+
+    backend = run_backend(run_dir)
+    require_extra(*BACKEND_EXTRAS[backend], feature=feature)
+    return backend
+
+
 def load_policy(run_dir: str | os.PathLike[str]) -> SB3Policy:
-    """The run in `run_dir` (written by :func:`train_rl`) as an :class:`SB3Policy`."""
+    """The run in `run_dir` (written by ``tsymp train-rl``, either backend) as a policy
+    of the shared evaluation: an :class:`SB3Policy` or a
+    :class:`planners.rl.rllib_policy.RLlibPolicy`, whichever ``run.json`` names."""
+    if run_backend(run_dir) == "rllib":
+        from planners.rl.rllib_policy import RLlibPolicy
+
+        return RLlibPolicy(run_dir)
     return SB3Policy(run_dir)
