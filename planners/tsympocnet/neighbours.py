@@ -7,23 +7,25 @@ gradient, and the loss is differentiated again). Pairs far apart contribute noth
 closest constraint. With ``TSympOCNetConfig(neighbours=k)`` the loss takes, at every time
 sample, each drone's k nearest drones and evaluates the pair penalty on those pairs only:
 
-- the search is one distance matrix and one ``jax.lax.top_k`` per time sample, on the
-  positions of the current step without gradient (the list is refreshed at every loss
-  evaluation, inside the jitted step);
+- the list is found from the positions of the current step without gradient, at every
+  loss evaluation inside the jitted step (:func:`nearest_neighbours`): one top-k over the
+  distance matrix up to 1 + max(4 k, 32) drones, above that a top-k over the max(4 k, 32)
+  drones next to each one in the order along the axis of widest spread (a sort, so
+  O(M log M));
 - the list has the static shape (M, k), k capped at M - 1, so a new list never
   recompiles; a pair in both drones' lists is kept once (in the list of its lower index);
-- the penalty and its two derivatives then cost O(M k) per time sample instead of O(M^2);
-  the search stays O(M^2) but is forward only.
+- the penalty and its two derivatives then cost O(M k) per time sample instead of O(M^2).
 
-Exactness. A pair (i, j) is left out only if j is not among the k nearest of i and i not
-among the k nearest of j, so its clearance is at least the k-th nearest clearance of i.
-Every pair closer than :func:`listed_below` (the least k-th nearest clearance over the
-drones) is therefore in the list, and
+Exactness. A pair (i, j) is left out only if j is not in i's list nor i in j's: then j is
+at least as far from i as i's k-th neighbour, or outside i's search window and at least
+the window's gap along the sorted axis away. Every pair closer than :func:`listed_below`
+is therefore in the list, and
 
 - "sum": the penalty, the vector field and the loss gradient equal the all-pairs ones (up
   to the rounding of a sum taken in another order) wherever ``listed_below >= cutoff``;
-- "max": they are equal for every k >= 1, since the closest pair is the nearest
-  neighbour of both its drones and the max sees only it (exact ties aside).
+- "max": they are equal wherever the closest pair is listed, which the exact search
+  (up to 1 + max(4 k, 32) drones) guarantees for every k >= 1: the closest pair is the
+  nearest neighbour of both its drones, and the max sees only it (exact ties aside).
 
 A left-out pair enters the penalty at the clearance :func:`far_clearance`, where neither
 penalty sees it.
@@ -43,15 +45,66 @@ __all__ = ["far_clearance", "listed_below", "nearest_neighbours", "neighbour_con
            "pair_mask", "time_neighbours"]
 
 
+def _window(positions: jax.Array, k: int) -> tuple[jax.Array, jax.Array] | None:
+    """Candidates of each drone and a distance that every other drone is beyond.
+
+    With more than ``1 + max(4 k, 32)`` drones, the candidates of a drone are the
+    ``max(4 k, 32)`` drones next to it in the order along the axis of widest spread (its
+    window, itself masked out later); every drone outside the window is at least the
+    gap along that axis to the window's ends away. None below that size (every drone is
+    a candidate).
+
+    Returns:
+        (candidates, gap): indices, shape (n_agents, c + 1) (the drone itself included),
+        and distances, shape (n_agents,) (+inf where the window reaches both ends).
+    """
+    m = positions.shape[0]
+    c = max(4 * k, 32)
+    if c >= m - 1:
+        return None
+    axis = jnp.argmax(jnp.var(positions, axis=0))
+    s = jnp.take(positions, axis, axis=1)
+    order = jnp.argsort(s)
+    rank = jnp.zeros((m,), jnp.int32).at[order].set(jnp.arange(m, dtype=jnp.int32))
+    start = jnp.clip(rank - c // 2, 0, m - 1 - c)
+    ranks = start[:, None] + jnp.arange(c + 1)[None, :]
+    sorted_s = s[order]
+    left = jnp.where(start > 0, s - sorted_s[jnp.maximum(start - 1, 0)], jnp.inf)
+    right_rank = start + c + 1
+    right = jnp.where(right_rank < m, sorted_s[jnp.minimum(right_rank, m - 1)] - s, jnp.inf)
+    return order[ranks], jnp.minimum(left, right)
+
+
+def _search(positions: jax.Array, k: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(neighbours (M, k), their squared distances (M, k), gap (M,)) of capped `k` >= 1."""
+    m = positions.shape[0]
+    window = _window(positions, k)
+    if window is None:
+        d2 = jnp.sum((positions[:, None, :] - positions[None, :, :]) ** 2, axis=-1)
+        d2 = jnp.where(jnp.eye(m, dtype=bool), jnp.inf, d2)
+        values, idx = jax.lax.top_k(-d2, k)
+        return idx.astype(jnp.int32), -values, jnp.full((m,), jnp.inf, positions.dtype)
+    cand, gap = window
+    d2 = jnp.sum((positions[cand] - positions[:, None, :]) ** 2, axis=-1)
+    d2 = jnp.where(cand == jnp.arange(m)[:, None], jnp.inf, d2)
+    values, idx = jax.lax.top_k(-d2, k)
+    return jnp.take_along_axis(cand, idx, axis=1).astype(jnp.int32), -values, gap
+
+
 def nearest_neighbours(positions: jax.Array, k: int) -> jax.Array:
-    """The indices of each drone's k nearest other drones, nearest first.
+    """Each drone's k nearest other drones, nearest first (found without gradient).
+
+    Up to ``1 + max(4 k, 32)`` drones the search is exact (one top-k over the distance
+    matrix); above, each drone's k nearest among the ``max(4 k, 32)`` drones next to it
+    along the axis of widest spread (O(M log M)): the true k nearest wherever they lie
+    within that window, which :func:`listed_below` accounts for.
 
     Args:
         positions: Drone centres, shape (n_agents, dim).
         k: Neighbours per drone (>= 1); capped at n_agents - 1.
 
     Returns:
-        Indices, shape (n_agents, min(k, n_agents - 1)), int32; no gradient flows.
+        Indices, shape (n_agents, min(k, n_agents - 1)), int32.
 
     Raises:
         ValueError: If `k` < 1.
@@ -62,9 +115,7 @@ def nearest_neighbours(positions: jax.Array, k: int) -> jax.Array:
     k = min(check_int("neighbours", k, minimum=1), m - 1)
     if k <= 0:
         return jnp.zeros((m, 0), jnp.int32)
-    d2 = jnp.sum((w[:, None, :] - w[None, :, :]) ** 2, axis=-1)
-    d2 = jnp.where(jnp.eye(m, dtype=bool), jnp.inf, d2)
-    return jax.lax.top_k(-d2, k)[1].astype(jnp.int32)
+    return _search(w, k)[0]
 
 
 def time_neighbours(problem: ControlProblem, x: jax.Array, k: int) -> jax.Array:
@@ -157,7 +208,10 @@ def neighbour_residuals(problem: ControlProblem, x: jax.Array, p: jax.Array, xdo
 
 
 def listed_below(positions: jax.Array, neighbours: jax.Array, radius: float) -> jax.Array:
-    """A clearance below which every pair is in the list: the least k-th nearest clearance.
+    """A clearance below which every pair is in the list of :func:`nearest_neighbours`.
+
+    A pair (i, j) is left out only if j is not in i's list: then j is at least as far from
+    i as i's k-th neighbour, or outside i's search window, at least the window's gap away.
 
     Args:
         positions: Drone centres, shape (n_agents, dim).
@@ -165,11 +219,15 @@ def listed_below(positions: jax.Array, neighbours: jax.Array, radius: float) -> 
         radius: Drone radius C_d.
 
     Returns:
-        The least clearance of a drone to its k-th listed neighbour (+inf when the list
-        holds every other drone): the "sum" penalty is exact where it is >= the cut-off.
+        The least over drones of min(clearance to the k-th listed neighbour, gap - 2 C_d)
+        (+inf when the list holds every other drone): the "sum" penalty is exact where it
+        is >= the cut-off.
     """
+    w = jax.lax.stop_gradient(positions)
     m, k = neighbours.shape
     if k >= m - 1:
-        return jnp.asarray(jnp.inf, positions.dtype)
-    last = positions[neighbours[:, -1]]
-    return jnp.min(safe_norm(positions - last)) - 2.0 * radius
+        return jnp.asarray(jnp.inf, w.dtype)
+    window = _window(w, k)
+    gap = jnp.inf if window is None else window[1]
+    kth = safe_norm(w - w[neighbours[:, -1]])
+    return jnp.min(jnp.minimum(kth, gap)) - 2.0 * radius

@@ -100,6 +100,31 @@ def test_sum_penalty_and_field_equal_all_pairs_when_the_list_covers_the_cutoff(s
     np.testing.assert_allclose(dp, want_dp, rtol=1e-12, atol=1e-15)
 
 
+def test_windowed_search_above_33_drones_is_covered_by_its_certificate():
+    # 64 drones, k = 4: each drone's candidates are the 32 next to it along one axis
+    rng = np.random.default_rng(5)
+    g = np.stack(np.meshgrid(np.arange(8), np.arange(8)), -1).reshape(-1, 2)
+    w = 0.12 * (g - 3.5) + rng.uniform(-0.03, 0.03, (64, 2))
+    nbr = jax.jit(nearest_neighbours, static_argnums=1)(jnp.asarray(w), 4)
+    covered = float(listed_below(jnp.asarray(w), nbr, 0.02))
+    d = np.linalg.norm(w[:, None] - w[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    listed = np.zeros((64, 64), bool)
+    listed[np.repeat(np.arange(64), 4), np.asarray(nbr).ravel()] = True
+    close = d - 0.04 < covered
+    assert close.any() and np.all((listed | listed.T)[close])  # every closer pair listed
+    exact = np.isclose(np.sort(np.take_along_axis(d, np.asarray(nbr), 1), 1),
+                       np.sort(d, 1)[:, :4]).all(axis=1)
+    assert exact.mean() > 0.5  # most drones get their true 4 nearest
+    prob = _problem(64, "sum", 0.999 * covered)
+    x = _state(prob, w, 5)
+    (want, (want_dx, want_dp)), (got, (dx, dp)) = _compare(prob, x, nbr, 1e-4, 1e-3)
+    assert float(want) > 0
+    np.testing.assert_allclose(float(got), float(want), rtol=1e-12)
+    np.testing.assert_allclose(dx, want_dx, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(dp, want_dp, rtol=1e-12, atol=1e-15)
+
+
 def test_left_out_close_pair_changes_the_sum_penalty():
     # five drones on a small circle (every pair of them inside the cut-off) and eleven on
     # a wide one: with 2 neighbours each of the five lists its two adjacent ones only, the
