@@ -82,6 +82,25 @@ def test_tracking_keeps_terminal_error_ten_times_below_replay_under_noise(seed):
     assert errs["track"] < 5e-3
 
 
+@pytest.mark.parametrize("seed", [0, 1])
+def test_tracking_with_drag_keeps_clear_of_obstacles_beside_the_lanes(seed):
+    """k = 1.5, noise and wind; circles of radius 0.05 at (0, +-0.2), 0.03 from the lanes
+    at y = +-0.3 (drone radius 0.02): tracking stays clear and lands, replay drifts."""
+    circles = (Circle(center=[0.0, 0.2], radius=0.05), Circle(center=[0.0, -0.2], radius=0.05))
+    scenario = parallel_lanes(2, drag=1.5).replace(obstacles=circles)
+    env = DroneSwarmEnv(scenario, action_noise=0.03, wind=[0.0, -0.01])
+    plan = cubic_plan(scenario, 2001)  # dynamically exact with drag
+    flights = {name: _fly(policy, env, seed) for name, policy in (
+        ("replay", PlanReplayPolicy(plan, env)), ("track", PlanTrackingPolicy(plan, env)))}
+    w = flights["track"].positions
+    clearance = (np.abs(w[..., 1][..., None] - np.array([0.2, -0.2]))  # |dy| to each centre
+                 .min(-1) - 0.05 - 0.02)  # a lower bound of the distance less the radii
+    assert clearance.min() > 0.02
+    err = {k: np.linalg.norm(f.positions[-1] - scenario.goals, axis=-1).max()
+           for k, f in flights.items()}
+    assert err["track"] < 5e-3 and err["track"] < 0.1 * err["replay"], err
+
+
 def test_tracking_is_deterministic_for_equal_seeds():
     env = lanes_env(3, action_noise=0.02, start_jitter=0.01)
     policy = PlanTrackingPolicy(cubic_plan(env.scenario, 501), env)
