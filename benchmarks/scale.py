@@ -12,6 +12,13 @@ Usage:
     python benchmarks/scale.py --methods ipopt --scenarios room_swap_8,room_swap_16,maze
     python benchmarks/scale.py --methods tsympocnet,pinn --scenarios room_swap_8 --seeds 0,1,2
     python benchmarks/scale.py --table            # print the stored table only
+    python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --neighbours 8
+    python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --device gpu
+
+``--neighbours K`` runs the network methods with the pair penalty on each drone's K nearest
+drones (``TSympOCNetConfig.neighbours``; the preset's other settings unchanged); ``--device
+gpu`` runs every plan on the GPU (JAX with CUDA, ``pip install "jax[cuda12]"``), ``cpu`` (the
+default) on the CPU. Rows are keyed by method, scenario, seed, K and device.
 
 Columns: cost (published-style), cost_true, ratio = cost_true / straight-line bound
 (sum over drones of 6|w_T - w_0|^2 / T^3, a true integral: 0.072, 0.132, 0.1997, 0.4267
@@ -38,7 +45,9 @@ from tsymp_env.atomic_io import write_json
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
 SCENARIOS = ("room_swap_8", "room_swap_16", "room_swap_32", "room_swap_64", "room_swap_128",
-             "maze", "swarm3d")
+             "room_swap_256", "maze", "swarm3d")
+NETWORK_METHODS = ("tsympocnet", "pinn")  # the methods `--neighbours` applies to
+DEVICES = {"cpu": "cpu", "gpu": "cuda"}  # --device -> JAX_PLATFORMS
 # Variants of a registered method: (registry name, its options).
 VARIANTS = {"ipopt-slots": ("ipopt", {"guess": "slots"})}  # IPOPT from the slot guess
 # The registry's methods, each followed by its variants, the IPOPT baseline first.
@@ -49,14 +58,35 @@ TARGETS = {"room_swap_8": (0.072, 120), "room_swap_16": (0.145, 150),
            "room_swap_32": (0.25, 300), "room_swap_64": (0.95, 600), "maze": (0.104, None)}
 
 
-def planner_of(method: str, seed: int, time_limit: float, preset: str | None) -> Any:
-    """The registry's planner behind a benchmark method name (a registered name or variant)."""
+def planner_of(method: str, seed: int, time_limit: float, preset: str | None,
+               neighbours: int | None = None, scenario: Any = None) -> Any:
+    """The registry's planner behind a benchmark method name (a registered name or variant).
+
+    With `neighbours` (network methods only), the config is `preset` (else the scenario's
+    default preset) with ``neighbours`` set.
+    """
     from planners.registry import make_planner
 
     base, options = VARIANTS.get(method, (method, {}))
     if base == "ipopt":
         return make_planner(base, seed=seed, time_limit=time_limit, **options)
+    if neighbours is not None:
+        config = _preset_config(preset_name(preset, scenario), neighbours)
+        return make_planner(base, config=config, seed=seed, **options)
     return make_planner(base, preset=preset, seed=seed, **options)
+
+
+def preset_name(preset: str | None, scenario: Any) -> str:
+    """`preset`, or the default preset of `scenario` without one."""
+    from planners.tsympocnet.presets import default_preset
+
+    return preset if preset is not None else default_preset(scenario)
+
+
+def _preset_config(name: str, neighbours: int) -> Any:
+    from planners.tsympocnet.presets import preset
+
+    return preset(name).replace(neighbours=neighbours)
 
 
 def make(name: str) -> Any:
@@ -75,22 +105,28 @@ def straight_line_bound(scenario: Any) -> float:
 
 
 def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
-            preset: str | None, plans_dir: str | None = None) -> dict[str, Any]:
+            preset: str | None, plans_dir: str | None = None,
+            neighbours: int | None = None) -> dict[str, Any]:
     """Runs one plan in this process and returns its row (called in the subprocess).
 
     With `plans_dir`, the plan is saved there as ``<method>_<scenario>_<seed>.npz`` with
     an animation beside it (``.gif``).
     """
+    import jax
+
     scenario = make(scenario_name)
+    if neighbours is not None:
+        preset = preset_name(preset, scenario)
     started = time.perf_counter()
-    plan, _ = planner_of(method, seed, time_limit, preset).plan(scenario)
+    plan, _ = planner_of(method, seed, time_limit, preset, neighbours, scenario).plan(scenario)
     wall = time.perf_counter() - started
     if plans_dir:
         from planners.plan import save_plan
         from tsymp_env.render import save_trajectory_gif
 
         os.makedirs(plans_dir, exist_ok=True)
-        stem = os.path.join(plans_dir, f"{method}_{scenario_name}_{seed}")
+        suffix = "" if neighbours is None else f"_k{neighbours}"
+        stem = os.path.join(plans_dir, f"{method}_{scenario_name}_{seed}{suffix}")
         save_plan(plan, stem + ".npz")
         save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
                             max_frames=60, size=320)
@@ -104,30 +140,56 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
             "min_wall_clearance": meta.metric("min_wall_clearance"),
             "runtime_s": float(meta.metric("runtime_s", wall)), "wall_s": wall,
             "steps": meta.metric("iterations", meta.metric("steps")),
-            "status": str(meta.metric("status", "done")), "converged": meta.metric("converged")}
+            "status": str(meta.metric("status", "done")), "converged": meta.metric("converged"),
+            "neighbours": neighbours, "device": jax.devices()[0].platform,
+            "device_kind": jax.devices()[0].device_kind}
+
+
+def _key(row: dict[str, Any]) -> tuple[Any, ...]:
+    """A row's key: method, scenario, seed, neighbours and device (older rows: cpu)."""
+    return (row["method"], row["scenario"], row["seed"], row.get("neighbours"),
+            row.get("device", "cpu"))
+
+
+def _env(device: str) -> dict[str, str]:
+    """The environment of a run on `device` ("cpu" or "gpu")."""
+    return {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
+            "JAX_PLATFORMS": DEVICES[device]}
+
+
+def check_device(device: str) -> None:
+    """Exits with a message naming the fix unless JAX sees `device` (in a subprocess)."""
+    if device == "cpu":
+        return
+    probe = subprocess.run([sys.executable, "-c", "import jax; print(jax.devices()[0])"],
+                           env=_env(device), capture_output=True, text=True)
+    if probe.returncode != 0:
+        tail = (probe.stderr or probe.stdout).strip().splitlines()[-1:]
+        raise SystemExit(f"--device {device}: JAX sees no GPU ({' | '.join(tail)}); install "
+                         f"JAX with CUDA (pip install \"jax[cuda12]\") or use --device cpu")
 
 
 def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,
-                 preset: str | None, slack: float, plans_dir: str | None = None
-                 ) -> dict[str, Any]:
-    """`run_one` in a subprocess, killed after `time_limit` + `slack` seconds."""
+                 preset: str | None, slack: float, plans_dir: str | None = None,
+                 neighbours: int | None = None, device: str = "cpu") -> dict[str, Any]:
+    """`run_one` in a subprocess on `device`, killed after `time_limit` + `slack` seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "row.json")
         cmd = [sys.executable, os.path.abspath(__file__), "--_worker", out, method,
-               scenario_name, str(seed), str(time_limit), preset or "", plans_dir or ""]
-        env = {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1")}
+               scenario_name, str(seed), str(time_limit), preset or "", plans_dir or "",
+               "" if neighbours is None else str(neighbours)]
+        failed = {"method": method, "scenario": scenario_name, "seed": seed,
+                  "preset": preset, "neighbours": neighbours, "device": device}
         started = time.perf_counter()
         try:
-            proc = subprocess.run(cmd, env=env, timeout=time_limit + slack, cwd=ROOT,
+            proc = subprocess.run(cmd, env=_env(device), timeout=time_limit + slack, cwd=ROOT,
                                   capture_output=True, text=True)
         except subprocess.TimeoutExpired:
-            return {"method": method, "scenario": scenario_name, "seed": seed,
-                    "preset": preset, "runtime_s": time.perf_counter() - started,
+            return {**failed, "runtime_s": time.perf_counter() - started,
                     "status": f"killed after {time_limit + slack:.0f} s (time limit)"}
         if proc.returncode != 0 or not os.path.exists(out):
             tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
-            return {"method": method, "scenario": scenario_name, "seed": seed,
-                    "preset": preset, "runtime_s": time.perf_counter() - started,
+            return {**failed, "runtime_s": time.perf_counter() - started,
                     "status": "error: " + " | ".join(tail)}
         with open(out, encoding="utf-8") as f:
             return json.load(f)
@@ -150,7 +212,10 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             and r.get("bound") else None
         obst = r.get("min_obstacle_clearance")
         wall = r.get("min_wall_clearance")
-        method = f"{r['method']} ({r['preset']})" if r.get("preset") else r["method"]
+        notes = [n for n in (r.get("preset"),
+                             None if r.get("neighbours") is None else f"k = {r['neighbours']}",
+                             None if r.get("device", "cpu") == "cpu" else r["device"]) if n]
+        method = f"{r['method']} ({', '.join(notes)})" if notes else r["method"]
         lines.append(
             f"| {r['scenario']} | {method} | {r['seed']} | {_fmt(r.get('cost'), '.4f')} | "
             f"{_fmt(r.get('cost_true'), '.4f')} | {_fmt(ratio, '.3f')} | "
@@ -185,9 +250,9 @@ def _csv(text: str, allowed: tuple[str, ...] | None, key: str) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--_worker":
-        out, method, scenario, seed, limit, preset, plans_dir = argv[1:8]
+        out, method, scenario, seed, limit, preset, plans_dir, neighbours = argv[1:9]
         row = run_one(method, scenario, int(seed), float(limit), preset or None,
-                      plans_dir or None)
+                      plans_dir or None, int(neighbours) if neighbours else None)
         with open(out, "w", encoding="utf-8") as f:
             json.dump(row, f)
         return 0
@@ -205,6 +270,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default=DEFAULT_OUT)
     parser.add_argument("--plans-dir", default=None,
                         help="save every plan (.npz) and its animation (.gif) there")
+    parser.add_argument("--neighbours", type=int, default=None, metavar="K",
+                        help="network methods: the pair penalty on each drone's K nearest "
+                             "drones (default: every pair)")
+    parser.add_argument("--device", choices=sorted(DEVICES), default="cpu",
+                        help="where JAX runs the plans (gpu needs JAX with CUDA)")
     parser.add_argument("--table", action="store_true", help="print the stored table only")
     args = parser.parse_args(argv)
     if args.table:
@@ -217,22 +287,30 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = _csv(args.scenarios, SCENARIOS, "scenarios")
         seeds = [int(s) for s in _csv(args.seeds, None, "seeds")]
         limit = args.time_limit
+    if args.neighbours is not None:
+        if args.neighbours < 1:
+            raise SystemExit(f"--neighbours must be an int >= 1, got {args.neighbours}")
+        other = [m for m in methods if m not in NETWORK_METHODS]
+        if other:
+            raise SystemExit(f"--neighbours applies to {list(NETWORK_METHODS)} only, got "
+                             f"{other}")
+    check_device(args.device)
     rows = _load(args.out)
     for scenario in scenarios:
         for method in methods:
             for seed in seeds:
                 load = os.getloadavg()[0]
                 print(f"running {method} on {scenario} (seed {seed}, limit {limit:.0f} s, "
-                      f"load {load:.1f}) ...", flush=True)
+                      f"{args.device}, load {load:.1f}) ...", flush=True)
                 row = run_isolated(method, scenario, seed, limit, args.preset, args.slack,
-                                   args.plans_dir)
+                                   args.plans_dir, args.neighbours, args.device)
                 row["load_before"], row["load_after"] = load, os.getloadavg()[0]
-                rows = [r for r in _load(args.out) if (r["method"], r["scenario"], r["seed"])
-                        != (method, scenario, seed)] + [row]
+                rows = [r for r in _load(args.out) if _key(r) != _key(row)] + [row]
                 _save(args.out, rows)
                 print(format_table([row]).splitlines()[-1], flush=True)
     print(format_table([r for r in rows if r["scenario"] in scenarios
-                        and r["method"] in methods]))
+                        and r["method"] in methods and r.get("neighbours") == args.neighbours
+                        and r.get("device", "cpu") == args.device]))
     return 0
 
 
