@@ -66,4 +66,6 @@ def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
     assert got.symmetric_rotating, got
     metrics = plan.meta.metrics
     assert metrics["min_pair_clearance"] > 0.1  # the pairs stay beyond the cut-off
-    assert metrics["min_obstacle_clearance"] > -1e-3
+    # no penetration of the circle and clear of the walls (seed 3 read +8e-3 and +2.4e-2)
+    assert metrics["min_obstacle_clearance"] > 0
+    assert metrics["min_wall_clearance"] > 0
