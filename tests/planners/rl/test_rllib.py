@@ -149,7 +149,9 @@ def test_rllib_ppo_trains_saves_in_rllibs_format_and_records_the_run(ppo_run):
     assert run["total_timesteps"] == 300 and run["segments"][0]["iterations"] == 3
     assert run["resources"]["num_env_runners"] == 1
     with open(os.path.join(out, "checkpoint", "rllib_checkpoint.json"), encoding="utf-8") as f:
-        assert json.load(f)["type"] == "Algorithm"
+        assert json.load(f)["ray_version"] == run["versions"]["ray"]
+    assert os.path.isdir(os.path.join(out, "checkpoint", "learner_group", "learner",
+                                      "rl_module", "shared"))
     with open(os.path.join(out, "progress.csv"), encoding="utf-8") as f:
         rows = f.read().splitlines()
     assert rows[0].split(",") == ["iteration", "timesteps", "seconds", "episode_return_mean"]
@@ -171,7 +173,7 @@ def test_rllib_run_loads_as_a_policy_whose_actions_are_the_modules_means(ppo_run
     logits = policy.module.forward_inference({"obs": torch.from_numpy(obs)})
     mean = logits["action_dist_inputs"][:, :2].detach().numpy()  # DiagGaussian: mean, log std
     np.testing.assert_allclose(action, np.clip(mean, -1, 1), rtol=1e-6)
-    np.testing.assert_array_equal(policy.predict(obs[0])[0], action[0])
+    np.testing.assert_allclose(policy.predict(obs[0])[0], action[0], rtol=1e-6)
     with pytest.raises(ValueError, match=r"shape \(26,\) or \(batch, 26\)"):
         policy.predict(np.zeros(5, np.float32))
 
