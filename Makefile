@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-floors lint bench docs clean
+.PHONY: demo test test-slow test-ci-slow test-floors lint bench docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -22,6 +22,10 @@ test: $(STAMP)
 
 test-slow: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m slow
+
+# The slow tests that guard optimality and feasibility (marker slow_ci): the CI subset.
+test-ci-slow: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(BIN)/python -m pytest -q -m "slow and slow_ci" --durations=20
 
 # `make test-floors`: the lowest supported versions (.ci/floors.txt, pyproject.toml's lower
 # bounds) in their own venv; the environment and RL tests and a planner smoke test.

@@ -86,6 +86,7 @@ def test_pinn_plan_reports_its_boundary_and_kinematic_errors(pinn_plan):
 
 
 @pytest.mark.slow
+@pytest.mark.slow_ci
 def test_pinn_room_swap_8_fast_preset_connects_and_respects_lower_bound():
     """The fast-preset PINN plan starts and ends at the boundary states, moves its positions
     with its velocities, and costs at least the straight-line bound 0.072 (less the ~2 % the

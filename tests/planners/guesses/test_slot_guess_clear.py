@@ -111,6 +111,7 @@ def test_path_costates_satisfy_the_hamiltonian_equations_without_the_penalty():
 
 
 @pytest.mark.slow  # about 30 s: fits the network to the swarm's guess
+@pytest.mark.slow_ci
 def test_slots_start_the_network_on_a_collision_free_plan():
     swarm = make_scenario("swarm3d")
     column = np.where(swarm.starts[:, 0] == 0.0)[0]

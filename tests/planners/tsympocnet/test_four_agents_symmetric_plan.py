@@ -56,6 +56,7 @@ def test_roundabout_guess_is_symmetric_rotating_and_the_straight_lines_are_not()
 
 
 @pytest.mark.slow  # about 40 s: a real training run
+@pytest.mark.slow_ci
 @pytest.mark.usefixtures("jax_compile_cache")
 def test_short_run_from_the_guess_stays_symmetric_and_clear() -> None:
     from planners.pipeline import plan_scenario

@@ -118,6 +118,7 @@ def test_grid_routes_errors():
 
 
 @pytest.mark.slow
+@pytest.mark.slow_ci
 @pytest.mark.usefixtures("jax_compile_cache")
 def test_fast_maze_plan_has_no_violation():
     plan = plan_scenario("maze", preset="fast-maze", seed=0).plan

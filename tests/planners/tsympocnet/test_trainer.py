@@ -45,6 +45,7 @@ def test_second_step_and_chunk_do_not_recompile():
 
 
 @pytest.mark.slow  # the L-BFGS program takes 20-50 s to compile on 2 shared cores
+@pytest.mark.slow_ci
 def test_unconstrained_plan_equals_analytic_lqr():
     """No constraints, k = 0: the optimum is the latent LQR (cubic + start velocity) itself.
 

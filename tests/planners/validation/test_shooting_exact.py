@@ -22,9 +22,23 @@ from tsymp_env.scenario import Scenario
 
 T = 10.0
 EPS = L = 1e-3 * 0.8**4  # the final stage of the published single-agent schedule
-# p(0) of single_obstacle (k = 0, eps = l = 1e-3 0.8^4), found by multiple shooting
-# (20 segments) from a hand-made detour around the circle: see test_multiple_shooting_...
+# p(0) of single_obstacle (k = 0, eps = l = 1e-3 0.8^4): scipy's solve_bvp (collocation,
+# independent of the shooting code) from a hand-made detour around the circle gives
+# [0.0260437, -0.0184309, 0.0950961, -0.0364667]; test_solve_bvp_finds_obstacle_p0 re-derives
+# it, and multiple shooting from the same detour finds it too (test_multiple_shooting_...).
 OBSTACLE_P0 = np.array([0.02604372, -0.01843094, 0.09509613, -0.03646676])
+
+
+def rough_detour(times: np.ndarray) -> np.ndarray:
+    """(w, v, p_w, p_v) of a sideways bump of 0.3 at mid-course, by finite differences."""
+    tau = times / T
+    bump = 0.3 * 16 * tau**2 * (1 - tau) ** 2
+    w = (np.array([-0.5, 0.5]) + np.array([1.0, -1.0]) * (3 * tau**2 - 2 * tau**3)[:, None]
+         + np.array([1.0, 1.0]) / np.sqrt(2) * bump[:, None])
+    v = np.gradient(w, times, axis=0, edge_order=2)
+    pv = np.gradient(v, times, axis=0, edge_order=2)
+    pw = -np.gradient(pv, times, axis=0, edge_order=2)
+    return np.concatenate([w, v, pw, pv], axis=-1)
 
 
 def free_scenario(drag: float = 0.0) -> Scenario:
@@ -151,23 +165,39 @@ def test_single_obstacle_converges_from_a_close_costate(obstacle_problem: Contro
 
 
 @pytest.mark.slow
+@pytest.mark.slow_ci
 def test_multiple_shooting_finds_the_obstacle_solution_from_a_rough_detour(
         obstacle_problem: ControlProblem) -> None:
     times = np.linspace(0, T, 2001)
-    tau = times / T
-    bump = 0.3 * 16 * tau**2 * (1 - tau) ** 2  # sideways detour of 0.3 at mid-course
-    w = (np.array([-0.5, 0.5]) + np.array([1.0, -1.0]) * (3 * tau**2 - 2 * tau**3)[:, None]
-         + np.array([1.0, 1.0]) / np.sqrt(2) * bump[:, None])
-    v = np.gradient(w, times, axis=0, edge_order=2)
-    pv = np.gradient(v, times, axis=0, edge_order=2)
-    pw = -np.gradient(pv, times, axis=0, edge_order=2)
-    guess = np.concatenate([w, v, pw, pv], axis=-1)
+    guess = rough_detour(times)
     single = solve_shooting(obstacle_problem, guess[0, 4:], eps=EPS, l=L, max_iterations=10)
     assert not single.converged  # single shooting cannot start this far out
     sol = solve_shooting(obstacle_problem, guess[0, 4:], eps=EPS, l=L, segments=20,
                          guess_times=times, guess_states=guess, max_iterations=40)
     assert sol.converged, sol.message
     np.testing.assert_allclose(sol.p0, OBSTACLE_P0, atol=1e-6)
+
+
+@pytest.mark.slow  # several minutes: the barrier's boundary layer needs thousands of nodes
+@pytest.mark.slow_ci
+def test_solve_bvp_finds_obstacle_p0(obstacle_problem: ControlProblem) -> None:
+    """OBSTACLE_P0 from scipy's solve_bvp on the Hamiltonian system, from the rough detour."""
+    n = obstacle_problem.state_dim
+    field = jax.jit(jax.vmap(lambda z: jnp.concatenate(
+        obstacle_problem.hamiltonian_vector_field(z[:n], z[n:], EPS, L)), in_axes=1,
+        out_axes=1))
+
+    def rhs(_t: np.ndarray, z: np.ndarray) -> np.ndarray:
+        with jax.enable_x64(True):
+            return np.asarray(field(jnp.asarray(z)))
+
+    def bc(za: np.ndarray, zb: np.ndarray) -> np.ndarray:
+        return np.concatenate([za[:n] - obstacle_problem.x0, zb[:n] - obstacle_problem.xT])
+
+    times = np.linspace(0, T, 201)
+    ref = solve_bvp(rhs, bc, times, rough_detour(times).T, tol=1e-6, max_nodes=20000)
+    np.testing.assert_allclose(ref.sol(0.0)[n:], OBSTACLE_P0, atol=2e-6)
+    np.testing.assert_allclose(ref.sol(T)[:n], obstacle_problem.xT, atol=1e-8)
 
 
 def test_bad_input_raises_clear_errors(free_problem: ControlProblem) -> None:
