@@ -110,8 +110,15 @@ def single_plan(request):
     return scenario, solve_collocation(scenario)
 
 
-# Measured with this module (n_intervals=100): true-integral costs of the plans.
-_SINGLE_COST = {0.0: 0.015842, 1.0: 0.018557}
+# Independent brackets of the single-obstacle optimum (hard constraint):
+# - below, k = 0: the unconstrained rest-to-rest optimum, 6 |D|^2 / T^3 = 0.012 (|D|^2 = 2);
+# - above: the cost int 1/2|p_v|^2 of the log-barrier extremal at eps = l = 1e-3 0.8^4,
+#   an indirect solution independent of this module: k = 0 by scipy's solve_bvp from a
+#   hand-made detour (p(0) = OBSTACLE_P0 of test_shooting_exact.py), k = 1 by 20-segment
+#   multiple shooting (residual 1e-7). Each keeps 5-6 mm off the circle, so it is feasible
+#   and costs a little more than the hard-constrained optimum (0.016148, 0.018848).
+_STRAIGHT_LINE = {0.0: 6 * 2 / 10.0**3}
+_BARRIER_COST = {0.0: 0.016148, 1.0: 0.018848}
 
 
 def test_single_obstacle_avoids_circle_and_converges(single_plan) -> None:
@@ -121,7 +128,9 @@ def test_single_obstacle_avoids_circle_and_converges(single_plan) -> None:
     assert m["min_obstacle_clearance"] >= 0 and m["min_wall_clearance"] >= 0
     assert m["min_obstacle_clearance"] < 1e-3  # the optimum touches the circle
     assert m["terminal_error"] < 1e-9 and m["terminal_velocity_error"] < 1e-6
-    assert m["cost_true"] == pytest.approx(_SINGLE_COST[scenario.drag], rel=2e-3)
+    assert m["cost_true"] <= _BARRIER_COST[scenario.drag]  # no worse than a feasible path
+    assert m["cost_true"] >= 0.97 * _BARRIER_COST[scenario.drag]  # the barrier costs ~2 %
+    assert m["cost_true"] > _STRAIGHT_LINE.get(scenario.drag, 0.0)
     # the published-style cost reads about 3% below the true integral
     assert 0.95 < m["cost"] / m["cost_true"] < 1.0
     assert plan.meta.planner == "ipopt" and plan.positions.shape == (1001, 1, 2)
@@ -171,12 +180,29 @@ def test_costates_follow_the_hamiltonian_equations() -> None:
     assert np.abs(dx - xdot).max() <= 1e-2 * np.abs(xdot).max()
 
 
+def roundabout_cost(scenario: Scenario, amplitude: float) -> float:
+    """int 1/2 sum |w''|^2 of the roundabout paths (k = 0), checked collision-free here."""
+    from planners.guesses.paths import roundabout_paths
+
+    tau = np.linspace(0.0, 1.0, 4001)
+    t = tau * scenario.horizon
+    w, v = roundabout_paths(scenario.starts, scenario.goals, scenario.start_velocities,
+                            scenario.goal_velocities, scenario.horizon, tau, amplitude)
+    gaps = np.linalg.norm(w[:, :, None] - w[:, None, :], axis=-1) + 9 * np.eye(len(w[0]))
+    assert gaps.min() > 2 * scenario.radius  # a feasible path: its cost bounds the optimum
+    assert (scenario.room[:, 1] - scenario.radius - np.abs(w)).min() > 0
+    u = np.gradient(v, t, axis=0, edge_order=2)
+    return float(np.trapezoid(0.5 * np.sum(u**2, axis=(1, 2)), t))
+
+
 def test_room_swap_8_matches_reference_and_is_feasible_on_the_grid() -> None:
     scenario = make_scenario("room_swap", n_agents=8)
     plan = solve_collocation(scenario)
     m = plan.meta.metrics
     assert m["converged"]
-    assert m["cost_true"] == pytest.approx(0.0735, abs=5e-4)  # bound 0.072
+    # Bracketed independently: above the straight lines' closed-form 0.072 (which collide
+    # at the centre), below a collision-free roundabout's cost (0.072 + 1.17 a^2).
+    assert 0.072 < m["cost_true"] <= roundabout_cost(scenario, 0.045)
     assert m["min_pair_clearance"] >= 0 and m["min_wall_clearance"] >= 0
     assert m["collision_steps"] == 0
     # lazily: far fewer pair constraints than all pairs at all nodes and midpoints
@@ -243,6 +269,7 @@ def test_slots_guess_keeps_a_3d_column_clear_of_the_box_at_the_nodes() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.slow_ci
 def test_grid_guess_threads_the_maze() -> None:
     """The auto guess keeps the roundabout where it is free and routes the others on the
     grid: every node of the guess is clear of every wall segment (drone radius included)."""
@@ -312,6 +339,7 @@ def test_scale_benchmark_bounds_match_the_published_ones() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.slow_ci
 def test_scale_benchmark_quick_run(tmp_path) -> None:
     """`benchmarks/scale.py` end to end on room_swap_8 (IPOPT, in a subprocess)."""
     scale = _scale_module()
@@ -319,5 +347,5 @@ def test_scale_benchmark_quick_run(tmp_path) -> None:
     assert scale.main(["--quick", "--out", str(out)]) == 0
     rows = scale._load(str(out))
     assert len(rows) == 1 and rows[0]["status"] == "Solve_Succeeded"
-    assert rows[0]["cost_true"] == pytest.approx(0.0735, abs=5e-4)
+    assert 0.072 < rows[0]["cost_true"] <= roundabout_cost(scale.make("room_swap_8"), 0.045)
     assert "| room_swap_8 | ipopt | 0 |" in scale.format_table(rows)
