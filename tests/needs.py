@@ -6,7 +6,7 @@ from types import ModuleType
 
 import pytest
 
-EXTRAS = ("render", "rl", "ipopt", "docs")
+EXTRAS = ("render", "rl", "rllib", "ipopt", "docs")
 
 
 def needs_extra(module: str, extra: str) -> ModuleType:
