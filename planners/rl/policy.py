@@ -143,12 +143,16 @@ def run_backend(run_dir: str | os.PathLike[str]) -> str:
 def require_run_extra(run_dir: str | os.PathLike[str], feature: str = "--model") -> str:
     """Checks that the extra of the run's backend is installed; returns the backend.
 
+    A directory without ``run.json`` is checked as an SB3 run (the loader then says the
+    run is missing), so a missing extra is reported first, as before RLlib runs existed.
+
     Raises:
         planners.extras.MissingExtraError: When it is not.
     """
     from planners.extras import require_extra
 
-    backend = run_backend(run_dir)
+    has_run = os.path.exists(os.path.join(os.fspath(run_dir), "run.json"))
+    backend = run_backend(run_dir) if has_run else "sb3"
     require_extra(*BACKEND_EXTRAS[backend], feature=feature)
     return backend
 
