@@ -73,8 +73,11 @@ class TSympOCNetReplanner:
         margin: Radius inflation of the constraints (the first plan's).
         seed: PRNG seed of the time samples.
         n_out: Points of each re-plan's uniform time grid.
-        extra_obstacles: Room for obstacles beyond the scenario's own, per kind, before
-            the program has to be recompiled.
+        extra_obstacles: Room for obstacles beyond the scenario's own before the program
+            has to be recompiled: (circles, segments, boxes). Every padded obstacle costs
+            time in every step (a segment or box kind about as much as the pair
+            penalty), so by default only circles (pop-up obstacles, disabled drones)
+            have room; a segment or box that does not fit recompiles once.
         prepare_failures: :meth:`prepare` also compiles the programs of up to this many
             fewer drones (disabled drones leave the re-plans), so that no re-plan after
             a failure waits for a compilation.
@@ -85,20 +88,23 @@ class TSympOCNetReplanner:
     """
 
     def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, margin: float = 0.0,
-                 seed: int = 0, n_out: int = 201, extra_obstacles: int = 4,
-                 prepare_failures: int = 1):
+                 seed: int = 0, n_out: int = 201,
+                 extra_obstacles: tuple[int, int, int] = (2, 0, 0), prepare_failures: int = 1):
         if not isinstance(config, TSympOCNetConfig):
             raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
         self.scenario, self.config = scenario, config
         self.margin = check_float("margin", margin, minimum=0)
         self.seed = check_int("seed", seed, minimum=0)
         self.n_out = check_int("n_out", n_out, minimum=3)
-        extra = check_int("extra_obstacles", extra_obstacles, minimum=0)
+        if len(tuple(extra_obstacles)) != 3:
+            raise ValueError(f"`extra_obstacles` must be (circles, segments, boxes), got "
+                             f"{extra_obstacles!r}")
+        extra = [check_int("extra_obstacles", n, minimum=0) for n in extra_obstacles]
         self.prepare_failures = check_int("prepare_failures", prepare_failures, minimum=0)
         g = scenario.geometry()
-        self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra,
-                                         g.segment_half_widths.shape[0] + extra,
-                                         g.box_lows.shape[0] + extra)
+        self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra[0],
+                                         g.segment_half_widths.shape[0] + extra[1],
+                                         g.box_lows.shape[0] + extra[2])
         self._programs: dict[tuple[int, ObstacleCapacity], ReplanProgram] = {}
         self.calls = 0
 
@@ -155,8 +161,7 @@ class TSympOCNetReplanner:
         g = scenario.geometry()
         have = (g.circle_radii.shape[0], g.segment_half_widths.shape[0], g.box_lows.shape[0])
         if any(h > c for h, c in zip(have, self.capacity)):
-            self.capacity = ObstacleCapacity(*(max(h, c) + 4 for h, c in zip(have,
-                                                                             self.capacity)))
+            self.capacity = ObstacleCapacity(*(max(h, c) for h, c in zip(have, self.capacity)))
 
     def initial_params(self, n_agents: int) -> network.TLSympNetParams:
         """An untrained network of `n_agents` drones (near the identity)."""

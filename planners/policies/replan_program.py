@@ -21,6 +21,7 @@ parameters the warm start of the next (they share the clock).
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -43,7 +44,7 @@ from tsymp_env.checks import check_float, check_int
 from tsymp_env.geometry import Geometry
 from tsymp_env.scenario import Scenario
 
-__all__ = ["ObstacleCapacity", "ReplanInputs", "ReplanOutput", "ReplanProgram",
+__all__ = ["ObstacleCapacity", "ProgramSpec", "ReplanInputs", "ReplanOutput", "ReplanProgram",
            "latent_by_steps", "pad_geometry", "window_trajectory"]
 
 _FAR = 1.0e3  # padding obstacles sit this far outside the room: clearance ~1e3, no penalty
@@ -208,13 +209,89 @@ def pad_geometry(geometry: Geometry, capacity: ObstacleCapacity, dim: int) -> Ge
         room=g.room)
 
 
+class ProgramSpec(NamedTuple):
+    """The static part of a re-plan program (hashable: equal specs share one compiled program)."""
+
+    n_agents: int
+    dim: int
+    drag: float
+    velocity_cost: float
+    radius: float
+    penalty_kind: str
+    cutoff: float
+    activation: str
+    dtype: str
+    n_times: int
+    boundary_weight: float
+    steps: int
+    learning_rate: float
+    n_out: int
+    full_horizon: float
+
+    def problem(self, geometry: Geometry) -> ControlProblem:
+        """The control problem with `geometry` (traced); its boundary is the latent's."""
+        zero = np.zeros(2 * self.n_agents * self.dim)
+        return ControlProblem(n_agents=self.n_agents, dim=self.dim, horizon=self.full_horizon,
+                              drag=self.drag, velocity_cost=self.velocity_cost,
+                              radius=self.radius, geometry=geometry, x0=zero, xT=zero,
+                              penalty_kind=self.penalty_kind, cutoff=self.cutoff)
+
+
+_TRACES = [0]  # traces of every re-plan program so far (each trace is one compilation)
+
+
+def _loss(spec: ProgramSpec, params: Any, inputs: ReplanInputs, s: jax.Array,
+          problem: ControlProblem) -> tuple[jax.Array, jax.Array]:
+    x, p, xdot, pdot = window_trajectory(params, inputs.latent, s, inputs.horizon, inputs.elapsed,
+                                         spec.full_horizon, spec.activation)
+    rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, inputs.eps, inputs.l)
+    loss = (jnp.mean(rx**2) + jnp.mean(rp**2)
+            + spec.boundary_weight * boundary_error(x, inputs.latent))
+    h = jax.vmap(problem.constraints)(jax.lax.stop_gradient(x))
+    return loss, jnp.min(h)
+
+
+@partial(jax.jit, static_argnums=0)
+def _program(spec: ProgramSpec, params: Any, inputs: ReplanInputs) -> ReplanOutput:
+    _TRACES[0] += 1  # runs once per trace
+    problem = spec.problem(inputs.geometry)
+    adam = optax.adam(spec.learning_rate)
+    dtype = jnp.dtype(spec.dtype)
+
+    def step(carry: tuple[Any, Any, jax.Array], _: Any) -> tuple[tuple[Any, Any, jax.Array],
+                                                                 jax.Array]:
+        p_, opt, key = carry
+        key, sub = jax.random.split(key)
+        s = sample_times(sub, spec.n_times, inputs.horizon, dtype)
+        (loss, _), grads = jax.value_and_grad(partial(_loss, spec), has_aux=True)(
+            p_, inputs, s, problem)
+        updates, opt_new = adam.update(grads, opt, p_)
+        new = optax.apply_updates(p_, updates)
+        ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
+        keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
+            lambda u, v: jnp.where(ok, u, v), a, b)
+        return (keep(new, p_), keep(opt_new, opt), key), loss
+
+    (params, _, _), _ = jax.lax.scan(step, (params, adam.init(params), inputs.key), None,
+                                     length=spec.steps)
+    s = jnp.linspace(0.0, 1.0, spec.n_out, dtype=dtype) * inputs.horizon
+    loss, h_min = _loss(spec, params, inputs, s, problem)
+    x, p, _, _ = window_trajectory(params, inputs.latent, s, inputs.horizon, inputs.elapsed,
+                                   spec.full_horizon, spec.activation)
+    return ReplanOutput(params=params, loss=loss, h_min=h_min, x=x, p=p)
+
+
 class ReplanProgram:
     """The compiled re-plan of one drone count: `steps` Adam steps, then the plan's samples.
+
+    Programs of equal static parts (:class:`ProgramSpec`) share one compiled program;
+    :attr:`n_traces` counts the traces (compilations) that this program's runs caused.
 
     Args:
         scenario: Any scenario of the family (its dim, drag, velocity cost, radius and
             drone count are the program's; its horizon is the network's clock T).
-        config: The network's config (sizes, activation, dtype, time samples, penalty).
+        config: The network's config (activation, dtype, time samples, latent grid,
+            boundary weight, penalty kind).
         steps: Adam steps per re-plan (the small budget).
         learning_rate: Adam's learning rate.
         margin: Radius inflation of the constraints.
@@ -225,61 +302,22 @@ class ReplanProgram:
     def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, steps: int,
                  learning_rate: float, margin: float = 0.0, n_out: int = 201,
                  full_horizon: float | None = None):
-        self.steps = check_int("steps", steps, minimum=1)
-        self.learning_rate = check_float("learning_rate", learning_rate, minimum=0,
-                                         exclusive=True)
-        self.n_out = check_int("n_out", n_out, minimum=3)
-        self.config, self.margin = config, float(margin)
+        steps = check_int("steps", steps, minimum=1)
+        learning_rate = check_float("learning_rate", learning_rate, minimum=0, exclusive=True)
+        n_out = check_int("n_out", n_out, minimum=3)
+        margin = check_float("margin", margin, minimum=0)
+        self.config, self.margin = config, margin
         self.full_horizon = float(scenario.horizon if full_horizon is None else full_horizon)
         self.dtype = jnp.dtype(config.dtype)
-        self.n_agents, self.dim = scenario.n_agents, scenario.dim
-        # The problem's static part; its geometry and boundary are replaced by traced data.
-        self.problem = ControlProblem.from_scenario(scenario, margin=margin,
-                                                    **config.problem_options())
+        self.spec = ProgramSpec(
+            n_agents=scenario.n_agents, dim=scenario.dim, drag=scenario.drag,
+            velocity_cost=scenario.velocity_cost, radius=scenario.radius + margin,
+            penalty_kind=config.penalty, cutoff=config.penalty_cutoff,
+            activation=config.activation, dtype=config.dtype, n_times=config.n_times,
+            boundary_weight=config.boundary_weight, steps=steps, learning_rate=learning_rate,
+            n_out=n_out, full_horizon=self.full_horizon)
         self.n_traces = 0
-        self._run = jax.jit(self._program)
 
-    # -- the pure program ------------------------------------------------------------
-    def _loss(self, params: Any, inputs: ReplanInputs, s: jax.Array,
-              problem: ControlProblem) -> tuple[jax.Array, jax.Array]:
-        x, p, xdot, pdot = window_trajectory(params, inputs.latent, s, inputs.horizon,
-                                             inputs.elapsed, self.full_horizon,
-                                             self.config.activation)
-        rx, rp = hamiltonian_residuals(problem, x, p, xdot, pdot, inputs.eps, inputs.l)
-        loss = (jnp.mean(rx**2) + jnp.mean(rp**2)
-                + self.config.boundary_weight * boundary_error(x, inputs.latent))
-        h = jax.vmap(problem.constraints)(jax.lax.stop_gradient(x))
-        return loss, jnp.min(h)
-
-    def _program(self, params: Any, inputs: ReplanInputs) -> ReplanOutput:
-        self.n_traces += 1  # runs once per trace: the test's compilation counter
-        problem = ControlProblem(**{**self.problem.__dict__, "geometry": inputs.geometry})
-        adam = optax.adam(self.learning_rate)
-        n_times = self.config.n_times
-
-        def step(carry: tuple[Any, Any, jax.Array], _: Any) -> tuple[tuple[Any, Any, jax.Array],
-                                                                     jax.Array]:
-            p_, opt, key = carry
-            key, sub = jax.random.split(key)
-            s = sample_times(sub, n_times, inputs.horizon, self.dtype)
-            (loss, _), grads = jax.value_and_grad(self._loss, has_aux=True)(p_, inputs, s,
-                                                                              problem)
-            updates, opt_new = adam.update(grads, opt, p_)
-            new = optax.apply_updates(p_, updates)
-            ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
-            keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
-                lambda u, v: jnp.where(ok, u, v), a, b)
-            return (keep(new, p_), keep(opt_new, opt), key), loss
-
-        (params, _, _), _ = jax.lax.scan(step, (params, adam.init(params), inputs.key), None,
-                                         length=self.steps)
-        s = jnp.linspace(0.0, 1.0, self.n_out, dtype=self.dtype) * inputs.horizon
-        loss, h_min = self._loss(params, inputs, s, problem)
-        x, p, _, _ = window_trajectory(params, inputs.latent, s, inputs.horizon, inputs.elapsed,
-                                       self.full_horizon, self.config.activation)
-        return ReplanOutput(params=params, loss=loss, h_min=h_min, x=x, p=p)
-
-    # -- the shell -------------------------------------------------------------------
     def inputs(self, scenario: Scenario, capacity: ObstacleCapacity, eps: float, l: float,
                key: jax.Array) -> ReplanInputs:
         """The traced inputs of re-planning `scenario` (its horizon is T_r)."""
@@ -294,5 +332,8 @@ class ReplanProgram:
                             eps=cast(eps), l=cast(l), geometry=geometry, key=key)
 
     def run(self, params: Any, inputs: ReplanInputs) -> ReplanOutput:
-        """Runs the compiled re-plan (compiling it on the first call of a shape)."""
-        return self._run(params, inputs)
+        """Runs the compiled re-plan (compiling it on the first call of a spec and shape)."""
+        before = _TRACES[0]
+        out = _program(self.spec, params, inputs)
+        self.n_traces += _TRACES[0] - before
+        return out

@@ -5,7 +5,8 @@
 
 - ``"tsympocnet"``: :class:`planners.policies.network_replanner.TSympOCNetReplanner`,
   the plan's own network config cut to one stage of `steps` Adam steps (no L-BFGS, no
-  warm-up) at the plan's final (eps, l), with the plan's margin: one compiled program
+  warm-up) at the plan's final l and `eps_scale` times its final eps, with the plan's
+  margin: one compiled program
   for every re-plan (:mod:`planners.policies.replan_program`). It warm-starts from
   network parameters: pass `params` (``PlanResult.params`` of
   :func:`planners.pipeline.plan_scenario`, or :func:`planners.plan.load_plan_params` of a
@@ -27,13 +28,18 @@ from typing import Any
 
 from planners.plan import Plan
 from planners.registry import PLANNERS, make_planner
-from tsymp_env.checks import check_choice, check_int
+from tsymp_env.checks import check_choice, check_float, check_int
 
-__all__ = ["REPLANNERS", "REPLAN_LEARNING_RATE", "REPLAN_STEPS", "make_replanner"]
+__all__ = ["REPLANNERS", "REPLAN_EPS_SCALE", "REPLAN_LEARNING_RATE", "REPLAN_STEPS",
+           "REPLAN_TIMES", "make_replanner"]
 
-#: TSympOCNet re-plans: Adam steps and learning rate per re-plan (docs/policies.md).
+#: TSympOCNet re-plans (docs/policies.md): Adam steps, learning rate, time samples per
+#: step, and the penalty weight as a multiple of the plan's final one (a pop-up obstacle
+#: must push the paths aside within the small budget).
 REPLAN_STEPS = 100
-REPLAN_LEARNING_RATE = 3e-3
+REPLAN_LEARNING_RATE = 1e-2
+REPLAN_TIMES = 100
+REPLAN_EPS_SCALE = 10.0
 
 
 def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
@@ -44,13 +50,14 @@ def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
     return planner, plan
 
 
-def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int,
-                learning_rate: float | None, **_: Any) -> tuple[Any, Any]:
+def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate: float,
+                eps_scale: float, n_times: int, **_: Any) -> tuple[Any, Any]:
     from planners.policies.network_replanner import TSympOCNetReplanner
     from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import default_preset, preset
 
     steps = check_int("steps", steps, minimum=1)
+    eps_scale = check_float("eps_scale", eps_scale, minimum=0, exclusive=True)
     meta = plan.meta
     base = (TSympOCNetConfig.from_dict(meta.config, source="plan meta config")
             if meta.planner == "tsympocnet" and meta.config else
@@ -58,9 +65,9 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int,
     final_eps, final_l = base.schedule()[-1]
     eps = float(final_eps if meta.eps is None else meta.eps)
     l = float(final_l if meta.l is None else meta.l)
-    lr = REPLAN_LEARNING_RATE if learning_rate is None else learning_rate
-    config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False, eps0=eps,
-                          l0=l, chunk=min(base.chunk, steps), learning_rate=lr, lr_decay=1.0)
+    config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False,
+                          eps0=eps * eps_scale, l0=l, chunk=min(base.chunk, steps),
+                          learning_rate=learning_rate, lr_decay=1.0, n_times=n_times)
     # One compiled program for every re-plan; no verification or flight per re-plan
     # (the re-planning policy checks the planned clearance and tracks each plan itself).
     return TSympOCNetReplanner(plan.scenario, config, margin=plan.margin, seed=seed), params
@@ -74,7 +81,8 @@ REPLANNERS = tuple(name for name in PLANNERS if name in _SETUPS)
 
 def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_intervals: int = 50,
                    time_limit: float | None = 30.0, params: Any = None, seed: int = 0,
-                   learning_rate: float | None = None) -> tuple[Any, Any]:
+                   learning_rate: float = REPLAN_LEARNING_RATE, n_times: int = REPLAN_TIMES,
+                   eps_scale: float = REPLAN_EPS_SCALE) -> tuple[Any, Any]:
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
@@ -86,12 +94,14 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
         params: TSympOCNet: network parameters of `plan` (the warm start; see
             :func:`planners.plan.load_plan_params`).
         seed: TSympOCNet: PRNG seed.
-        learning_rate: TSympOCNet: Adam's rate per re-plan (default
-            :data:`REPLAN_LEARNING_RATE`).
+        learning_rate: TSympOCNet: Adam's rate per re-plan.
+        n_times: TSympOCNet: time samples per Adam step.
+        eps_scale: TSympOCNet: the re-plans' penalty weight over the plan's final one.
 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.
     """
     check_choice("kind", kind, REPLANNERS)
     return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
-                         params=params, seed=seed, learning_rate=learning_rate)
+                         params=params, seed=seed, learning_rate=learning_rate,
+                         n_times=n_times, eps_scale=eps_scale)

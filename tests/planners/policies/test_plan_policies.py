@@ -344,11 +344,13 @@ def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
     plan = cubic_plan(parallel_lanes(2), 101, margin=0.004)
     plan = plan._replace(meta=plan.meta.replace(planner="tsympocnet", config={}, eps=2e-6,
                                                 l=5e-4))
+    from planners.policies.replanners import REPLAN_EPS_SCALE
+
     planner, warm = make_replanner("tsympocnet", plan, steps=40, params="PARAMS")
     assert warm == "PARAMS" and planner.margin == 0.004
     c = planner.config
     assert (c.stages, c.adam_steps, c.lbfgs_steps, c.warmup) == (1, 40, 0, False)
-    assert (c.eps0, c.l0) == (2e-6, 5e-4)
+    assert (c.eps0, c.l0) == (pytest.approx(2e-6 * REPLAN_EPS_SCALE), 5e-4)  # eps scaled up
     with pytest.raises(ValueError, match="`kind` must be one of"):
         make_replanner("rrt", plan)
     with pytest.raises(ValueError, match="`steps` must be an int >= 1"):

@@ -1,0 +1,102 @@
+"""The re-planning policy reacts to the world's events (env.world()): obstacle, goal, failure."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from plan_helpers import CubicPlanner, cubic_plan, parallel_lanes
+
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, rollout
+from planners.policies.network_replanner import TSympOCNetReplanner
+from planners.policies.replanning import ReplanningPolicy
+from planners.policies.replay import PlanReplayPolicy
+from planners.tsympocnet.presets import preset
+from tsymp_env.env import DroneSwarmEnv
+from tsymp_env.events import AddObstacle, Disable, SetGoal
+from tsymp_env.scenario import Circle
+
+pytestmark = pytest.mark.usefixtures("jax_compile_cache")
+
+
+class RecordingCubic(CubicPlanner):
+    """The cubic planner, recording the scenarios it was asked to plan."""
+
+    def __init__(self):
+        super().__init__()
+        self.scenarios = []
+
+    def plan(self, scenario, warm_start=None):
+        self.scenarios.append(scenario)
+        return super().plan(scenario, warm_start)
+
+
+def _env(*events, **options):
+    return DroneSwarmEnv(parallel_lanes(2), events=events, **options)
+
+
+def test_a_goal_change_is_replanned_at_once_and_reached():
+    goal = [0.3, 0.1]
+    event = SetGoal(time=5.0, agent=1, goal=goal)
+    scenario = parallel_lanes(2)
+    config = EvaluationConfig(episodes=2, action_noise=0.005, events=(event,))
+    planner = RecordingCubic()
+    policy = ReplanningPolicy(planner, plan=cubic_plan(scenario, 501), every=1000, latency=0.0)
+    replanned = evaluate_policy(policy, scenario, config)
+    replayed = evaluate_policy(PlanReplayPolicy(cubic_plan(scenario, 501)), scenario, config)
+    assert policy.stats["event_replans"] == 1 and policy.stats["replan_steps"] == [100]
+    np.testing.assert_allclose(planner.scenarios[-1].goals[1], goal)
+    assert planner.scenarios[-1].horizon == pytest.approx(5.0)
+    assert replanned["aggregate"]["success_rate"] == 1.0
+    assert replanned["aggregate"]["terminal_error"]["max"] < 0.01
+    assert replayed["aggregate"]["success_rate"] == 0.0
+    assert replayed["aggregate"]["terminal_error"]["min"] > 0.2  # the old goal: 0.22 away
+
+
+def test_a_disabled_drone_gets_zero_controls_and_leaves_the_replans():
+    env = _env(Disable(time=3.0, agent=0))
+    planner = RecordingCubic()
+    policy = ReplanningPolicy(planner, plan=cubic_plan(env.scenario, 501), env=env, every=1000,
+                              latency=0.0)
+    flown = rollout(policy, env, seed=0)
+    assert policy.stats["event_replans"] == 1
+    sub = planner.scenarios[-1]
+    assert sub.n_agents == 1 and len(sub.obstacles) == 1  # drone 1 only; drone 0 a circle
+    np.testing.assert_allclose(sub.obstacles[0].center, flown.positions[60, 0], atol=1e-9)
+    assert not policy.live[0] and policy.live[1]
+    u = policy.act(flown.positions[70], flown.velocities[70], 70 * env.dt)
+    assert np.all(u[0] == 0.0) and np.any(u[1] != 0.0)
+    np.testing.assert_allclose(flown.positions[-1, 1], env.scenario.goals[1], atol=1e-3)
+    np.testing.assert_allclose(flown.positions[60:, 0], flown.positions[60:61, 0].repeat(
+        len(flown.positions) - 60, 0), atol=1e-12)  # it stopped where it failed
+
+
+def test_no_event_no_replan_and_unbound_policies_read_the_observations():
+    env = _env()
+    planner = RecordingCubic()
+    policy = ReplanningPolicy(planner, plan=cubic_plan(env.scenario, 501), env=env, every=1000,
+                              latency=0.0)
+    rollout(policy, env, seed=0)
+    assert policy.stats["replans"] == 0 and planner.calls == 0
+
+
+def test_replanning_avoids_an_obstacle_that_replay_hits():
+    obstacle = Circle(center=[0.0, -0.27], radius=0.04)  # on drone 0's lane, a little above it
+    event = AddObstacle(time=10.0 / 3.0, obstacle=obstacle)
+    env = _env(event)
+    scenario = env.scenario
+    first = cubic_plan(scenario, 501)  # the latent LQR path: the untrained network's plan
+    config = preset("fast").replace(hidden=8, n_modules=2, n_times=20, latent_grid=64,
+                                    stages=1, adam_steps=150, lbfgs_steps=0, eps0=1e-4,
+                                    l0=1e-3)
+    planner = TSympOCNetReplanner(scenario, config)
+    policy = ReplanningPolicy(planner, plan=first, env=env, every=40, latency=0.0)
+    flown = rollout(policy, env, seed=0)
+    replay = rollout(PlanReplayPolicy(first), env, seed=0)
+
+    def obstacle_clearance(positions):
+        return np.linalg.norm(positions[:, 0] - obstacle.center, axis=-1) - 0.04 - 0.02
+
+    assert policy.stats["event_replans"] == 1 and 67 in policy.stats["replan_steps"]
+    assert obstacle_clearance(replay.positions).min() < -0.02  # replay flies through it
+    assert obstacle_clearance(flown.positions).min() > 0.0  # the re-planned flight goes round
+    np.testing.assert_allclose(flown.positions[-1], scenario.goals, atol=5e-3)
