@@ -11,7 +11,8 @@ Rows, all on one scenario with the training settings of ``planners.rl.train.RLCo
 - ``batched core``: ``jax.jit(jax.vmap(core.step))`` of the copies, random actions; the
   ceiling for any sampler on this machine;
 - ``SB3 adapter, sampling``: ``SharedSwarmVecEnv.step`` alone, random actions;
-- ``SB3 PPO training``: ``train_rl`` end to end (sampling and learning);
+- ``SB3 PPO training``: ``train_rl`` end to end (sampling and learning), after a
+  one-step warm-up run that compiles the batched step;
 - ``RLlib env, sampling``: ``SwarmMultiAgentEnv.step`` alone, and RLlib's own
   ``ParallelPettingZooEnv`` around ``DroneSwarmEnv``, random actions;
 - ``RLlib PPO training, N env runners``: ``train_rllib`` with N = 1 and 2 remote samplers
@@ -83,6 +84,7 @@ def _multi_agent_rate(env: Any, steps: int, scale: float) -> float:
     rng = np.random.default_rng(0)
     actions = [{a: (scale * rng.uniform(-1, 1, 2)).astype(np.float32) for a in agents}
                for _ in range(steps)]
+    env.step(actions[0])  # compiles the step outside the timing
     start = time.perf_counter()
     for a in actions:
         _, _, terminateds, truncateds, _ = env.step(a)
@@ -94,6 +96,8 @@ def _multi_agent_rate(env: Any, steps: int, scale: float) -> float:
 def _sb3_training(scenario: Any, seconds: float) -> dict[str, Any]:
     from planners.rl.train import train_rl
 
+    with tempfile.TemporaryDirectory() as out:  # compiles the batched step and warms torch
+        train_rl(scenario, algo="ppo", timesteps=1, seed=0, out_dir=out, progress=False)
     with tempfile.TemporaryDirectory() as out:
         run = train_rl(scenario, algo="ppo", timesteps=10**9, seed=0, out_dir=out,
                        time_budget_s=seconds, progress=False)
@@ -129,11 +133,11 @@ def main(argv: list[str] | None = None) -> int:
                         help="training wall time per training row (default 30)")
     parser.add_argument("--steps", type=int, default=2000, help="steps of the sampling rows")
     parser.add_argument("--quick", action="store_true",
-                        help="3 s of training per row, 200 sampling steps")
+                        help="10 s of training per row, 200 sampling steps")
     parser.add_argument("--out", default=RESULTS)
     args = parser.parse_args(argv)
     if args.quick:
-        args.train_seconds, args.steps = 3.0, 200
+        args.train_seconds, args.steps = 10.0, 200
 
     from planners.rl.train import RLConfig
 

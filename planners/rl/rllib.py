@@ -158,7 +158,8 @@ def train_rllib(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int =
     """Trains PPO or SAC with RLlib on `scenario` and writes the run directory.
 
     Iterates ``algo.train()`` until `timesteps` drone-steps are sampled or the time
-    budget is spent (checked between iterations), then saves the checkpoint.
+    budget (counted from the build of the algorithm) is spent, checked between
+    iterations and after at least one, then saves the checkpoint.
 
     Args:
         scenario: A Scenario, a built-in name or a scenario JSON path.
@@ -214,8 +215,8 @@ def train_rllib(scenario: Scenario | str, *, algo: str = "ppo", timesteps: int =
         bar.start()
         train_start = time.perf_counter()
         try:
-            while steps < timesteps and (time_budget_s is None or
-                                         time.perf_counter() - start < time_budget_s):
+            while not rows or (steps < timesteps and (
+                    time_budget_s is None or time.perf_counter() - start < time_budget_s)):
                 result = algorithm.train()
                 new = _agent_steps(result)
                 bar.on_chunk(new - steps)
