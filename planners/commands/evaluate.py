@@ -71,11 +71,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--error-threshold", type=float, default=None,
                         help="replan: also re-plan when the position error exceeds this")
     parser.add_argument("--replanner", choices=REPLANNERS, default="tsympocnet",
-                        help="replan: TSympOCNet with a small step budget (plan.npz holds no "
-                             "network parameters, so its first re-plan starts cold) or the "
+                        help="replan: TSympOCNet with a small step budget, warm-started from "
+                             "the network parameters plan.npz carries (else cold) or the "
                              "IPOPT baseline warm-started from the plan (default tsympocnet)")
-    parser.add_argument("--replan-steps", type=int, default=300,
-                        help="replan: TSympOCNet Adam steps per re-plan (default 300)")
+    parser.add_argument("--replan-steps", type=int, default=100,
+                        help="replan: TSympOCNet Adam steps per re-plan (default 100)")
     parser.add_argument("--events", default=None, metavar="FILE.json",
                         help="a JSON list of events (obstacles appearing, goal changes, "
                              "failures) added to the scenario's own; the scoring uses the "
@@ -108,10 +108,13 @@ def _track(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
 
 
 def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
+    from planners.plan import load_plan_params
     from planners.policies.replanners import make_replanner
     from planners.policies.replanning import ReplanningPolicy
 
-    planner, warm_start = make_replanner(args.replanner, plan, steps=args.replan_steps)
+    params = load_plan_params(args.plan) if args.replanner == "tsympocnet" else None
+    planner, warm_start = make_replanner(args.replanner, plan, steps=args.replan_steps,
+                                         params=params)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
                             error_threshold=args.error_threshold)
 

@@ -160,7 +160,11 @@ def write_outputs(result: PlanResult | Plan, out: str, gif: bool) -> dict[str, s
     plan = result.plan if isinstance(result, PlanResult) else result
     os.makedirs(out, exist_ok=True)
     paths = {"plan": os.path.join(out, "plan.npz"), "metrics": os.path.join(out, "metrics.json")}
-    save_plan(plan, paths["plan"])
+    from planners.tsympocnet.network import TLSympNetParams
+
+    params = result.params if isinstance(result, PlanResult) else None
+    # A TSympOCNet's network travels with its plan (re-planners warm-start from it).
+    save_plan(plan, paths["plan"], params=params if isinstance(params, TLSympNetParams) else None)
     with open(paths["metrics"], "w", encoding="utf-8") as f:
         json.dump(plan.meta.metrics, f, indent=1)
     if gif:

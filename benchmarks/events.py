@@ -1,0 +1,222 @@
+"""A world that changes: replay, tracking and re-planning under events (issue #14).
+
+For room_swap M = 8, M = 16 and the maze, three cases each, built from the first plan:
+
+- ``obstacle``: a circle (radius 0.05) appears at t = T/3 on the planned paths (on one
+  drone's planned position at t = 0.55 T, the first drone for which it touches no drone
+  at T/3 and no goal);
+- ``goals``: at t = T/2 two drones swap their goals (two ``set_goal`` events);
+- ``failure``: at t = T/3 the drone on the busiest crossing (the most drones within
+  0.2 m of its planned position over [T/3, 2T/3]) is disabled.
+
+Each case is flown for seeded episodes with action noise 0.02 by PlanReplayPolicy,
+PlanTrackingPolicy, ReplanningPolicy with the TSympOCNet re-planner (one compiled
+program, warm-started from the first plan's network, ``latency="measured"``: the
+drones fly the previous plan until the re-plan is ready) and with IPOPT (warm-started,
+extra ``ipopt``), and a PPO model with ``--ppo DIR``. Columns: success rate,
+episodes with a collision, cost, terminal error, and the wall-clock latency of the
+re-plans (p50 / p95 / max) against the simulated time between re-plans. Prints a table
+and writes ``benchmarks/results/events.json``.
+
+First plans: TSympOCNet (``plan_scenario``, the scenario's default preset, margin
+``--margin``) with its network parameters, saved as ``<--plan-dir>/<scenario>/plan.npz``
+and read from there when present.
+
+Usage::
+
+    python benchmarks/events.py                         # every scenario and case, 20 episodes
+    python benchmarks/events.py --quick                 # room_swap M = 8, obstacle, 2 episodes
+    python benchmarks/events.py --ppo runs/ppo_events   # adds a PPO row (SB3 run directory)
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
+from planners.plan import Plan, load_plan, load_plan_params, save_plan
+from planners.policies.replanners import make_replanner
+from planners.policies.replanning import ReplanningPolicy
+from planners.policies.replay import PlanReplayPolicy
+from planners.policies.tracking import PlanTrackingPolicy
+from tsymp_env.atomic_io import write_json
+from tsymp_env.builtins import make_scenario
+from tsymp_env.events import AddObstacle, Disable, SetGoal
+from tsymp_env.scenario import Circle, Scenario
+
+SCENARIOS = {"room_swap_8": lambda: make_scenario("room_swap", n_agents=8),
+             "room_swap_16": lambda: make_scenario("room_swap", n_agents=16),
+             "maze": lambda: make_scenario("maze")}
+CASES = ("obstacle", "goals", "failure")
+POLICIES = ("replay", "track", "replan-tsympocnet", "replan-ipopt")
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "events.json")
+
+
+def first_plan(name: str, scenario: Scenario, args: argparse.Namespace) -> tuple[Plan, Any]:
+    """The first TSympOCNet plan and its network parameters (cached under --plan-dir)."""
+    path = os.path.join(args.plan_dir, name, "plan.npz")
+    if os.path.exists(path):
+        params = load_plan_params(path)
+        if params is not None:
+            return load_plan(path), params
+    from planners.pipeline import plan_scenario
+    from planners.tsympocnet.presets import default_preset, preset
+
+    config = preset(default_preset(scenario))
+    if args.quick:
+        config = config.scaled(0.2)
+    start = time.perf_counter()
+    result = plan_scenario(scenario, config=config, margin=args.margin, fly=False)
+    print(f"  first plan of {name}: {time.perf_counter() - start:.0f} s, cost "
+          f"{result.plan.meta.metric('cost'):.4f}, feasible {result.plan.meta.metric('feasible')}",
+          flush=True)
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    save_plan(result.plan, path, params=result.params)
+    return result.plan, result.params
+
+
+def _at(plan: Plan, t: float) -> np.ndarray:
+    return plan.positions[int(np.argmin(np.abs(plan.times - t)))]
+
+
+def case_events(case: str, plan: Plan, scenario: Scenario) -> tuple[Any, ...]:
+    """The events of `case` for the first `plan` (see the module docstring)."""
+    T, r = scenario.horizon, scenario.radius
+    if case == "obstacle":
+        radius, now = 0.05, _at(plan, T / 3)
+        for i in range(scenario.n_agents):
+            center = _at(plan, 0.55 * T)[i]
+            near = np.concatenate([now, scenario.goals])
+            if np.linalg.norm(near - center, axis=-1).min() > radius + r + 0.01:
+                return (AddObstacle(time=T / 3, obstacle=Circle(center=center, radius=radius)),)
+        raise ValueError(f"no free spot for the obstacle on the paths of {scenario.name}")
+    if case == "goals":
+        g = scenario.goals
+        return (SetGoal(time=T / 2, agent=0, goal=g[1]), SetGoal(time=T / 2, agent=1, goal=g[0]))
+    window = plan.positions[(plan.times >= T / 3) & (plan.times <= 2 * T / 3)]
+    dist = np.linalg.norm(window[:, :, None] - window[:, None, :], axis=-1)
+    busiest = int(np.argmax((dist < 0.2).sum(axis=(0, 2))))
+    return (Disable(time=T / 3, agent=busiest),)
+
+
+def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) -> Any:
+    if kind == "replay":
+        return PlanReplayPolicy(plan)
+    if kind == "track":
+        return PlanTrackingPolicy(plan)
+    if kind == "ppo":
+        from planners.rl.policy import load_policy
+
+        return load_policy(args.ppo)
+    method = kind.split("-", 1)[1]
+    planner, warm = make_replanner(method, plan, steps=args.replan_steps, params=params,
+                                   n_intervals=args.replan_intervals,
+                                   time_limit=args.replan_time_limit)
+    return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
+                            latency="measured")
+
+
+def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
+         every: int) -> dict[str, Any]:
+    a = report["aggregate"]
+    row = {"policy": kind, "episodes": a["episodes"], "success_rate": a["success_rate"],
+           "episodes_with_collision": a["episodes_with_collision"],
+           "cost": a["cost"]["mean"], "terminal_error": a["terminal_error"]["mean"],
+           "terminal_error_max": a["terminal_error"]["max"]}
+    log = getattr(policy, "latency_log", None)
+    if log:
+        lat = np.array([e["latency"] for e in log])
+        row.update(replans=len(lat), latency_p50=float(np.percentile(lat, 50)),
+                   latency_p95=float(np.percentile(lat, 95)), latency_max=float(lat.max()),
+                   event_replans=int(sum(e["event"] for e in log)),
+                   replan_budget_s=every * dt, replan_failures=sum(
+                       e.get("policy_replan_failures", 0) for e in report["episodes"]))
+    return row
+
+
+def _fmt(row: dict[str, Any]) -> str:
+    lat = (f"{row['latency_p50']:.3f} / {row['latency_p95']:.3f} / {row['latency_max']:.3f}"
+           if "latency_p50" in row else "-")
+    return (f"| {row['scenario']} | {row['case']} | {row['policy']} | {row['episodes']} | "
+            f"{row['success_rate']:.2f} | {row['episodes_with_collision']} | {row['cost']:.4f} | "
+            f"{row['terminal_error']:.2e} | {lat} |")
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--quick", action="store_true",
+                   help="room_swap M = 8, obstacle case, 2 episodes, a short first plan")
+    p.add_argument("--scenarios", nargs="*", default=None, choices=sorted(SCENARIOS))
+    p.add_argument("--cases", nargs="*", default=None, choices=CASES)
+    p.add_argument("--policies", nargs="*", default=None, choices=POLICIES)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--action-noise", type=float, default=0.02)
+    p.add_argument("--margin", type=float, default=0.005, help="margin of the first plans")
+    p.add_argument("--every", type=int, default=20, help="steps between scheduled re-plans")
+    p.add_argument("--replan-steps", type=int, default=None,
+                   help="TSympOCNet: Adam steps per re-plan (default REPLAN_STEPS)")
+    p.add_argument("--replan-intervals", type=int, default=50, help="IPOPT: shooting intervals")
+    p.add_argument("--replan-time-limit", type=float, default=30.0, help="IPOPT: seconds")
+    p.add_argument("--ppo", default=None, help="an SB3 PPO run directory: adds a PPO row")
+    p.add_argument("--plan-dir", default=os.path.join("runs", "events", "plans"))
+    p.add_argument("--out", default=RESULTS)
+    args = p.parse_args(argv)
+    if args.replan_steps is None:
+        from planners.policies.replanners import REPLAN_STEPS
+
+        args.replan_steps = REPLAN_STEPS
+    names = args.scenarios or (["room_swap_8"] if args.quick else list(SCENARIOS))
+    cases = args.cases or (["obstacle"] if args.quick else list(CASES))
+    kinds = list(args.policies or POLICIES) + (["ppo"] if args.ppo else [])
+    episodes = 2 if args.quick else args.episodes
+    rows: list[dict[str, Any]] = []
+    header = ("| scenario | case | policy | episodes | success | collided | cost | "
+              "terminal error | re-plan latency p50 / p95 / max (s) |")
+    print(header + "\n|" + "---|" * 9, flush=True)
+    for name in names:
+        scenario = SCENARIOS[name]()
+        plan, params = first_plan(name, scenario, args)
+        for case in cases:
+            events = case_events(case, plan, scenario)
+            config = EvaluationConfig(episodes=episodes, action_noise=args.action_noise,
+                                      events=events)
+            for kind in kinds:
+                if kind == "replan-ipopt":
+                    from planners.extras import MissingExtraError, require_extra
+                    from planners.registry import PLANNERS
+
+                    try:
+                        require_extra(PLANNERS["ipopt"].extra, feature="the IPOPT re-planner")
+                    except MissingExtraError as err:
+                        print(f"| {name} | {case} | {kind} | skipped: {err}")
+                        continue
+                policy = make_policy(kind, plan, params, args)
+                view = "gym" if kind == "ppo" else "parallel"
+                start = time.perf_counter()
+                report = evaluate_policy(policy, scenario, dataclasses.replace(config, view=view))
+                row = {"scenario": name, "case": case,
+                       "events": [e.to_dict() for e in events],
+                       **_row(kind, report, policy, report["config"]["dt"] or
+                              scenario.horizon / 200, args.every),
+                       "seconds": time.perf_counter() - start}
+                rows.append(row)
+                print(_fmt(row), flush=True)
+                write_json(args.out, {"machine": platform.platform(),
+                                      "python": sys.version.split()[0], "quick": args.quick,
+                                      "episodes": episodes, "action_noise": args.action_noise,
+                                      "every": args.every, "replan_steps": args.replan_steps,
+                                      "rows": rows})
+    print(f"wrote {os.path.relpath(args.out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
