@@ -9,7 +9,7 @@ sample, each drone's k nearest drones and evaluates the pair penalty on those pa
 
 - the list is found from the positions of the current step without gradient, at every
   loss evaluation inside the jitted step (:func:`nearest_neighbours`): one top-k over the
-  distance matrix up to 1 + max(4 k, 32) drones, above that a top-k over the max(4 k, 32)
+  distance matrix up to 1 + max(4 k, 64) drones, above that a top-k over the max(4 k, 64)
   drones next to each one in the order along the axis of widest spread (a sort, so
   O(M log M));
 - the list has the static shape (M, k), k capped at M - 1, so a new list never
@@ -24,7 +24,7 @@ is therefore in the list, and
 - "sum": the penalty, the vector field and the loss gradient equal the all-pairs ones (up
   to the rounding of a sum taken in another order) wherever ``listed_below >= cutoff``;
 - "max": they are equal wherever the closest pair is listed, which the exact search
-  (up to 1 + max(4 k, 32) drones) guarantees for every k >= 1: the closest pair is the
+  (up to 1 + max(4 k, 64) drones) guarantees for every k >= 1: the closest pair is the
   nearest neighbour of both its drones, and the max sees only it (exact ties aside).
 
 A left-out pair enters the penalty at the clearance :func:`far_clearance`, where neither
@@ -48,8 +48,8 @@ __all__ = ["far_clearance", "listed_below", "nearest_neighbours", "neighbour_con
 def _window(positions: jax.Array, k: int) -> tuple[jax.Array, jax.Array] | None:
     """Candidates of each drone and a distance that every other drone is beyond.
 
-    With more than ``1 + max(4 k, 32)`` drones, the candidates of a drone are the
-    ``max(4 k, 32)`` drones next to it in the order along the axis of widest spread (its
+    With more than ``1 + max(4 k, 64)`` drones, the candidates of a drone are the
+    ``max(4 k, 64)`` drones next to it in the order along the axis of widest spread (its
     window, itself masked out later); every drone outside the window is at least the
     gap along that axis to the window's ends away. None below that size (every drone is
     a candidate).
@@ -59,7 +59,7 @@ def _window(positions: jax.Array, k: int) -> tuple[jax.Array, jax.Array] | None:
         and distances, shape (n_agents,) (+inf where the window reaches both ends).
     """
     m = positions.shape[0]
-    c = max(4 * k, 32)
+    c = max(4 * k, 64)
     if c >= m - 1:
         return None
     axis = jnp.argmax(jnp.var(positions, axis=0))
@@ -94,8 +94,8 @@ def _search(positions: jax.Array, k: int) -> tuple[jax.Array, jax.Array, jax.Arr
 def nearest_neighbours(positions: jax.Array, k: int) -> jax.Array:
     """Each drone's k nearest other drones, nearest first (found without gradient).
 
-    Up to ``1 + max(4 k, 32)`` drones the search is exact (one top-k over the distance
-    matrix); above, each drone's k nearest among the ``max(4 k, 32)`` drones next to it
+    Up to ``1 + max(4 k, 64)`` drones the search is exact (one top-k over the distance
+    matrix); above, each drone's k nearest among the ``max(4 k, 64)`` drones next to it
     along the axis of widest spread (O(M log M)): the true k nearest wherever they lie
     within that window, which :func:`listed_below` accounts for.
 

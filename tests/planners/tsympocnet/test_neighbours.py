@@ -100,29 +100,47 @@ def test_sum_penalty_and_field_equal_all_pairs_when_the_list_covers_the_cutoff(s
     np.testing.assert_allclose(dp, want_dp, rtol=1e-12, atol=1e-15)
 
 
-def test_windowed_search_above_33_drones_is_covered_by_its_certificate():
-    # 64 drones, k = 4: each drone's candidates are the 32 next to it along one axis
+def test_windowed_search_above_65_drones_is_covered_by_its_certificate():
+    # 96 drones, k = 4: each drone's candidates are the 64 next to it along one axis
     rng = np.random.default_rng(5)
-    g = np.stack(np.meshgrid(np.arange(8), np.arange(8)), -1).reshape(-1, 2)
-    w = 0.12 * (g - 3.5) + rng.uniform(-0.03, 0.03, (64, 2))
+    g = np.stack(np.meshgrid(np.arange(10), np.arange(10)), -1).reshape(-1, 2)
+    w = (0.1 * (g - 4.5) + rng.uniform(-0.025, 0.025, (100, 2)))[:96]
     nbr = jax.jit(nearest_neighbours, static_argnums=1)(jnp.asarray(w), 4)
     covered = float(listed_below(jnp.asarray(w), nbr, 0.02))
     d = np.linalg.norm(w[:, None] - w[None], axis=-1)
     np.fill_diagonal(d, np.inf)
-    listed = np.zeros((64, 64), bool)
-    listed[np.repeat(np.arange(64), 4), np.asarray(nbr).ravel()] = True
+    listed = np.zeros((96, 96), bool)
+    listed[np.repeat(np.arange(96), 4), np.asarray(nbr).ravel()] = True
     close = d - 0.04 < covered
     assert close.any() and np.all((listed | listed.T)[close])  # every closer pair listed
     exact = np.isclose(np.sort(np.take_along_axis(d, np.asarray(nbr), 1), 1),
                        np.sort(d, 1)[:, :4]).all(axis=1)
     assert exact.mean() > 0.5  # most drones get their true 4 nearest
-    prob = _problem(64, "sum", 0.999 * covered)
+    prob = _problem(96, "sum", 0.999 * covered)
     x = _state(prob, w, 5)
     (want, (want_dx, want_dp)), (got, (dx, dp)) = _compare(prob, x, nbr, 1e-4, 1e-3)
     assert float(want) > 0
     np.testing.assert_allclose(float(got), float(want), rtol=1e-12)
     np.testing.assert_allclose(dx, want_dx, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(dp, want_dp, rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_windowed_certificate_holds_where_the_window_misses_neighbours(seed):
+    # 256 random drones, k = 8: some drones' true 8 nearest lie outside their window of 64;
+    # the certificate (8th listed neighbour or window gap) still holds
+    m, k = 256, 8
+    w = np.random.default_rng(seed).uniform(-0.5, 0.5, (m, 2))
+    nbr = np.asarray(jax.jit(nearest_neighbours, static_argnums=1)(jnp.asarray(w), k))
+    covered = float(listed_below(jnp.asarray(w), jnp.asarray(nbr), 0.0))
+    d = np.linalg.norm(w[:, None] - w[None], axis=-1)
+    np.fill_diagonal(d, np.inf)
+    exact = np.isclose(np.sort(np.take_along_axis(d, nbr, 1), 1), np.sort(d, 1)[:, :k])
+    assert not exact.all(axis=1).all()  # the window does miss true neighbours
+    listed = np.zeros((m, m), bool)
+    listed[np.repeat(np.arange(m), k), nbr.ravel()] = True
+    close = d < covered
+    assert close.any() and np.all((listed | listed.T)[close])
 
 
 def test_left_out_close_pair_changes_the_sum_penalty():
