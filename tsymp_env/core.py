@@ -51,21 +51,14 @@ import numpy as np
 
 from tsymp_env.dynamics import rk4_step
 from tsymp_env.events import AddObstacle, SetGoal, check_events
-from tsymp_env.geometry import (
-    Geometry,
-    nearest_obstacle,
-    obstacle_clearances,
-    pair_clearance_matrix,
-)
+from tsymp_env.geometry import Geometry, nearest_obstacle, pair_clearance_matrix
 from tsymp_env.options import EnvOptions, resolve_options, steps_to_horizon
 from tsymp_env.scenario import Box, Circle, Scenario
 from tsymp_env.schedule import (
-    NEVER,
     EventArrays,
     RandomEvents,
+    apply_events,
     compile_events,
-    current_goals,
-    fired_count,
     merged_obstacles,
 )
 
@@ -279,7 +272,14 @@ class SwarmCore:
     def static_key(self) -> tuple:
         """What a compiled step depends on besides array shapes and `params`."""
         o = self.options
-        return (self.n_agents, self.dim, o.neighbours, o.n_substeps, o.terminate_on_collision)
+        return (self.n_agents, self.dim, o.neighbours, o.n_substeps, o.terminate_on_collision,
+                self.has_events)
+
+    @property
+    def has_events(self) -> bool:
+        """Whether any event can happen (fixed or random). Without, the empty schedule is
+        a constant of the compiled step, so it compiles exactly as it did before events."""
+        return bool(self.events) or self.random_events.any
 
     @property
     def params(self) -> CoreParams:
@@ -341,7 +341,7 @@ class SwarmCore:
         positions = jnp.asarray(positions)
         dtype = positions.dtype
         velocities = jnp.asarray(velocities, dtype=dtype)
-        events = self.fixed_events if events is None else events
+        events = self.fixed_events if events is None or not self.has_events else events
         step = jnp.zeros((), jnp.int32)
         alive = jnp.ones(m, bool)
         velocities, alive, disabled, newly, goals, goal_velocities, events, version = (
@@ -389,7 +389,8 @@ class SwarmCore:
         v = jnp.where(live, v, 0.0)
         step = state.step + 1
         v, flying, disabled, newly, goals, goal_velocities, events, version = (
-            self._apply_events(p, state.events, w, v, alive, state.disabled, step))
+            self._apply_events(p, state.events if self.has_events else self.fixed_events, w, v,
+                               alive, state.disabled, step))
         obs, clearance, goal_distance = self._observe(p, w, v, flying | disabled, step, goals,
                                                       events)
 
@@ -418,27 +419,10 @@ class SwarmCore:
 
     def _apply_events(self, p: CoreParams, events: EventArrays, w: jax.Array, v: jax.Array,
                       alive: jax.Array, disabled: jax.Array, step: jax.Array) -> tuple:
-        """The events of `step`: (v, still flying, disabled, newly disabled, goals, goal
-        velocities, events with dropped obstacles, version)."""
         dtype = w.dtype
-        newly = alive & (events.disable_steps <= step)
-        v = jnp.where(newly[:, None], 0.0, v)
-        flying, disabled = alive & ~newly, disabled | newly
-        goals, goal_velocities = current_goals(
-            events, jnp.asarray(p.goals, dtype), jnp.asarray(p.goal_velocities, dtype), step)
-        if events.geometry.n_obstacles:  # drop an obstacle that would appear on a drone
-            present = flying | disabled
-            radius = jnp.asarray(p.radius, dtype)
-            geometry = jax.tree.map(lambda a: jnp.asarray(a, dtype), events.geometry)
-            c = obstacle_clearances(w, geometry, radius)  # (M, n_event_obstacles)
-            hit = jnp.any(present[:, None] & (c < 0), axis=0)
-            steps = jnp.concatenate([jnp.asarray(s) for s in events.obstacle_steps])
-            steps = jnp.where((steps == step) & hit, NEVER, steps)
-            n_c, n_s = events.circle_steps.shape[0], events.segment_steps.shape[0]
-            events = events._replace(circle_steps=steps[:n_c], segment_steps=steps[n_c:n_c + n_s],
-                                     box_steps=steps[n_c + n_s:])
-        return (v, flying, disabled, newly, goals, goal_velocities, events,
-                fired_count(events, step))
+        return apply_events(events, w, v, alive, disabled, step,
+                            jnp.asarray(p.goals, dtype), jnp.asarray(p.goal_velocities, dtype),
+                            jnp.asarray(p.radius, dtype))
 
     def _observe(self, p: CoreParams, w: jax.Array, v: jax.Array, present: jax.Array,
                  step: jax.Array, goals: jax.Array,

@@ -24,15 +24,16 @@ from tsymp_env.scenario import Scenario
 __all__ = ["DroneSwarmEnv"]
 
 # Columns of the packed per-drone output of one jitted call, after the observation.
-_REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC, _DISABLED, _VERSION = range(9)
+_REWARD, _CLEARANCE, _COLLIDED, _GOAL, _COST, _TERM, _TRUNC = range(7)
 _TRAIL_STEPS = 40  # steps of fading trail drawn behind each drone
 
 
 def _pack(state: EnvState, out: StepOutput) -> jax.Array:
     """Observations and the per-drone scalars in one float32 array (one device transfer)."""
-    version = jnp.broadcast_to(state.version, out.reward.shape)
+    # Exactly these columns: the events' flags are read from the state when there are
+    # events, so that without events the compiled step is the one it always was.
     cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
-            out.terminated, out.truncated, out.disabled, version]
+            out.terminated, out.truncated]
     extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
     return jnp.concatenate([out.obs, extra], axis=-1)
 
@@ -244,6 +245,8 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
                                 if options.events else scenario)
         self._episode: EpisodeEvents | None = None
         self._fired: list[dict] = []
+        self._version = 0
+        self._newly = self._disabled = np.zeros(scenario.n_agents, bool)
 
         m, d = scenario.n_agents, scenario.dim
         self.possible_agents = [f"drone_{i}" for i in range(m)]
@@ -359,15 +362,21 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self._episode = EpisodeEvents(self._core.events, events, self._fixed_events, self.dt,
                                       self._draw is not None)
         packed = np.array(packed)
-        self._live = np.flatnonzero(packed[:, self._core.obs_dim + _DISABLED] < 0.5)
+        self._disabled = np.zeros(s.n_agents, bool)
+        self._events_of_step(0)
+        self._live = np.flatnonzero(~self._newly)
         self.agents = [self.possible_agents[i] for i in self._live]
         self._trail = []
-        self._events_of_step(0)
         self._after_physics()
         return packed
 
     def _events_of_step(self, step: int) -> None:
         """The events fired at `step` (for the infos); raises on a dropped user obstacle."""
+        if not self._core.has_events:
+            return
+        disabled = np.asarray(self._state.disabled)
+        self._newly, self._disabled = disabled & ~self._disabled, disabled
+        self._version = int(self._state.version)
         self._fired, refused = self._episode.fired(step, self._column_steps)
         if refused is not None:
             present = np.asarray(self._state.alive) | np.asarray(self._state.disabled)
@@ -456,16 +465,15 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         terminations = dict(zip(names, (extra[:, _TERM] > 0.5).tolist()))
         truncations = dict(zip(names, (extra[:, _TRUNC] > 0.5).tolist()))
         total = float(np.sum(packed[:, od + _COST], dtype=np.float64))
-        version = int(packed[0, od + _VERSION])
+        version = self._version
         infos = {a: {"clearance": c, "collided": k, "goal_distance": g, "running_cost": r,
                      "episode_running_cost": total, "world_version": version,
                      "events": list(self._fired)}
                  for a, c, k, g, r in zip(names, extra[:, _CLEARANCE].tolist(),
                                           (extra[:, _COLLIDED] > 0.5).tolist(),
                                           extra[:, _GOAL].tolist(), extra[:, _COST].tolist())}
-        for a, off in zip(names, (extra[:, _DISABLED] > 0.5).tolist()):
-            if off:
-                infos[a]["disabled"] = True
+        for i in np.flatnonzero(self._newly[live]):
+            infos[names[i]]["disabled"] = True
         return obs, rewards, terminations, truncations, infos
 
     # ------------------------------------------------------------- rendering

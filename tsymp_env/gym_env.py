@@ -8,16 +8,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 
-from tsymp_env.env import (
-    _CLEARANCE,
-    _COLLIDED,
-    _COST,
-    _DISABLED,
-    _GOAL,
-    _REWARD,
-    _VERSION,
-    DroneSwarmEnv,
-)
+from tsymp_env.env import _CLEARANCE, _COLLIDED, _COST, _GOAL, _REWARD, DroneSwarmEnv
 from tsymp_env.events import World
 from tsymp_env.options import RENDER_MODES, EnvOptions
 from tsymp_env.scenario import Scenario
@@ -154,14 +145,14 @@ class DroneSwarmGymEnv(gymnasium.Env):
     def _info(self, packed: np.ndarray) -> dict[str, Any]:
         od = self._core.obs_dim
         extra = packed[:, od:].astype(np.float64)
-        disabled = extra[:, _DISABLED] > 0.5
+        disabled = self._env._newly.copy()  # fresh arrays in every info
         flying = self._alive & ~disabled
-        self._alive = np.asarray(self._env._state.alive)
+        self._alive = np.array(self._env._state.alive)
         return {"clearance": extra[:, _CLEARANCE], "collided": extra[:, _COLLIDED] > 0.5,
-                "goal_distance": extra[:, _GOAL], "alive": self._alive,
+                "goal_distance": extra[:, _GOAL], "alive": self._alive.copy(),
                 "disabled": disabled, "flying": flying,
                 "running_cost": float(np.sum(extra[:, _COST])),
-                "world_version": int(extra[0, _VERSION]), "events": list(self._env._fired)}
+                "world_version": self._env._version, "events": list(self._env._fired)}
 
     def render(self) -> np.ndarray | None:
         return self._env.render()

@@ -24,11 +24,17 @@ import jax.numpy as jnp
 import numpy as np
 
 from tsymp_env.events import FIRE_TOLERANCE, AddObstacle, Disable, SetGoal
-from tsymp_env.geometry import Geometry, circle_clearances, static_clearances
+from tsymp_env.geometry import (
+    Geometry,
+    circle_clearances,
+    obstacle_clearances,
+    static_clearances,
+)
 from tsymp_env.scenario import Box, Circle, Scenario, Segment
 
-__all__ = ["NEVER", "EventArrays", "RandomEvents", "compile_events", "current_goals",
-           "events_from_arrays", "fire_step", "fired_count", "merged_obstacles"]
+__all__ = ["NEVER", "EventArrays", "RandomEvents", "apply_events", "compile_events",
+           "current_goals", "events_from_arrays", "fire_step", "fired_count",
+           "merged_obstacles", "obstacle_events"]
 
 #: Fire step of an event that never fires (beyond any episode).
 NEVER = 2**30
@@ -154,6 +160,45 @@ def merged_obstacles(static: Geometry, events: EventArrays,
         jnp.ones(static.segment_half_widths.shape[0], bool), events.segment_steps <= step,
         jnp.ones(static.box_lows.shape[0], bool), events.box_steps <= step])
     return merged, active
+
+
+def apply_events(events: EventArrays, w: jax.Array, v: jax.Array, alive: jax.Array,
+                 disabled: jax.Array, step: jax.Array, goals: jax.Array,
+                 goal_velocities: jax.Array, radius: jax.Array) -> tuple:
+    """The events of `step` applied to a state after its physics (pure).
+
+    Args:
+        events: The episode's schedule.
+        w: Positions after the step's physics, shape (M, dim).
+        v: Velocities after the step's physics, shape (M, dim).
+        alive: Drones that flew the step, bool (M,).
+        disabled: Drones disabled before, bool (M,).
+        step: The step's index.
+        goals: The scenario's goals, shape (M, dim).
+        goal_velocities: The scenario's goal velocities, shape (M, dim).
+        radius: Drone radius.
+
+    Returns:
+        (v with the newly disabled drones stopped, still flying, disabled, newly disabled,
+        current goals, current goal velocities, `events` with the obstacles that would
+        appear on a present drone dropped, version).
+    """
+    newly = alive & (events.disable_steps <= step)
+    v = jnp.where(newly[:, None], 0.0, v)
+    flying, disabled = alive & ~newly, disabled | newly
+    goals, goal_velocities = current_goals(events, goals, goal_velocities, step)
+    if events.geometry.n_obstacles:  # drop an obstacle that would appear on a drone
+        present = flying | disabled
+        geometry = jax.tree.map(lambda a: jnp.asarray(a, w.dtype), events.geometry)
+        c = obstacle_clearances(w, geometry, radius)  # (M, n_event_obstacles)
+        hit = jnp.any(present[:, None] & (c < 0), axis=0)
+        steps = jnp.concatenate([jnp.asarray(s) for s in events.obstacle_steps])
+        steps = jnp.where((steps == step) & hit, NEVER, steps)
+        n_c, n_s = events.circle_steps.shape[0], events.segment_steps.shape[0]
+        events = events._replace(circle_steps=steps[:n_c], segment_steps=steps[n_c:n_c + n_s],
+                                 box_steps=steps[n_c + n_s:])
+    return (v, flying, disabled, newly, goals, goal_velocities, events,
+            fired_count(events, step))
 
 
 def events_from_arrays(arrays: Any, dt: float, first_circle: int,
