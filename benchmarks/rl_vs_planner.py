@@ -195,6 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         args.runs = args.runs + "_quick"
     out_json = args.out or os.path.join(
         RESULTS, "rl_vs_planner_quick.json" if args.quick else "rl_vs_planner.json")
+    os.makedirs(os.path.dirname(os.path.abspath(out_json)), exist_ok=True)
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     results, skipped = [], []
     for name in args.scenarios:
