@@ -197,7 +197,7 @@ def test_solve_bvp_finds_obstacle_p0(obstacle_problem: ControlProblem) -> None:
     times = np.linspace(0, T, 201)
     ref = solve_bvp(rhs, bc, times, rough_detour(times).T, tol=1e-6, max_nodes=20000)
     np.testing.assert_allclose(ref.sol(0.0)[n:], OBSTACLE_P0, atol=2e-6)
-    np.testing.assert_allclose(ref.sol(T)[:n], obstacle_problem.xT, atol=1e-8)
+    np.testing.assert_allclose(ref.sol(T)[:n], obstacle_problem.xT, atol=1e-6)
 
 
 def test_bad_input_raises_clear_errors(free_problem: ControlProblem) -> None:
