@@ -9,7 +9,9 @@ is the network parameters of the previous plan (the first plan's, from
 and reused for every remaining horizon, goal and obstacle set (obstacles are padded to
 a capacity that grows, with one recompilation, only when an event adds more than it
 holds). No verification or flight runs per re-plan: the policy checks the planned
-clearance itself.
+clearance itself. The plan's velocities and controls are the derivatives of its planned
+positions (a cubic spline clamped to the boundary velocities), so what is tracked is the
+path that was checked, whatever residual the small budget leaves.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from planners.plan import Plan, PlanMeta
 from planners.policies.replan_program import ObstacleCapacity, ReplanProgram
@@ -209,11 +212,22 @@ class TSympOCNetReplanner:
             x, p = np.asarray(out.x, np.float64), np.asarray(out.p, np.float64)
             loss = float(out.loss)
         k = self.n_out
-        positions, velocities = x[:, : m * d].reshape(k, m, d), x[:, m * d:].reshape(k, m, d)
-        controls = p[:, m * d:].reshape(k, m, d)
-        costates = np.concatenate([p[:, : m * d].reshape(k, m, d), controls], axis=-1)
         times = np.linspace(0.0, scenario.horizon, k)
+        positions = x[:, : m * d].reshape(k, m, d)
+        costates = np.concatenate([p[:, : m * d].reshape(k, m, d),
+                                   p[:, m * d:].reshape(k, m, d)], axis=-1)
         finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
+        if finite:
+            # The checked path is what flies: velocities and controls are the positions'
+            # derivatives (clamped to the boundary velocities), so the tracker's reference is
+            # dynamically consistent even where a few Adam steps leave a residual between
+            # the network's x, its velocities and u = B^T p.
+            spline = CubicSpline(times, positions, axis=0, bc_type=(
+                (1, scenario.start_velocities), (1, scenario.goal_velocities)))
+            velocities = spline(times, 1)
+            controls = spline(times, 2) + scenario.drag * velocities * np.abs(velocities)
+        else:
+            velocities, controls = x[:, m * d:].reshape(k, m, d), p[:, m * d:].reshape(k, m, d)
         meta = PlanMeta(scenario=scenario.to_dict(), planner="tsympocnet",
                         config=self.config.to_dict(), margin=self.margin,
                         eps=self.config.eps0, l=self.config.l0, seed=self.seed,

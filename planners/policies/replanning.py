@@ -99,9 +99,11 @@ class ReplanningPolicy(_PolicyBase):
     :attr:`stats` (per episode): ``replans``, ``replan_failures``, ``replan_rejected``,
     ``replan_seconds``, ``failures`` (messages), ``event_replans``, and per re-plan
     started, ``replan_latencies`` (seconds, as measured), ``replan_budgets`` (the
-    simulated time it had: `every` dt), ``replan_steps`` (the step it started from) and
-    ``replan_delays`` (steps flown on the previous plan). :attr:`latency_log` keeps every
-    re-plan's (latency, budget) since :meth:`bind`, across episodes.
+    simulated time it had: `every` dt), ``replan_steps`` (the step it started from),
+    ``replan_delays`` (steps flown on the previous plan) and ``replan_clearances`` (the
+    least planned clearance against the true radius and the world of the re-plan).
+    :attr:`latency_log` keeps every re-plan's (latency, budget) since :meth:`bind`, across
+    episodes.
 
     Args:
         planner: Any object with ``plan(scenario, warm_start) -> (Plan, warm_start)``;
@@ -199,7 +201,7 @@ class ReplanningPolicy(_PolicyBase):
                                       "replan_seconds": 0.0, "failures": [],
                                       "event_replans": 0, "replan_latencies": [],
                                       "replan_budgets": [], "replan_steps": [],
-                                      "replan_delays": []}
+                                      "replan_delays": [], "replan_clearances": []}
 
     def _track(self, plan: Plan, k0: int) -> _Tracker:
         return make_tracker(plan, self.scenario, self.dt, k0, self.n_steps, self.n_substeps,
@@ -252,8 +254,8 @@ class ReplanningPolicy(_PolicyBase):
                 self.stats["replan_rejected"] += 1
                 raise ValueError(f"re-plan rejected: the planner did not converge (status "
                                  f"{plan.meta.metric('status')!r})")
+            least = self._least_clearance(sub, np.asarray(plan.positions))
             if self.min_plan_clearance is not None:
-                least = self._least_clearance(sub, np.asarray(plan.positions))
                 if least < self.min_plan_clearance:
                     j = int(np.clip(k - self.tracker.k0, 0, self.tracker.reference.n_steps))
                     now = self._least_clearance(sub, self.tracker.reference.positions[j:, live])
@@ -273,7 +275,8 @@ class ReplanningPolicy(_PolicyBase):
         delay = int(math.ceil(latency / self.dt - 1e-9))
         budget = self.every * self.dt
         for name, value in (("replan_latencies", latency), ("replan_budgets", budget),
-                            ("replan_steps", k), ("replan_delays", delay)):
+                            ("replan_steps", k), ("replan_delays", delay),
+                            ("replan_clearances", least)):
             self.stats[name].append(value)
         self.latency_log.append({"latency": latency, "budget": budget, "event": event})
         self.stats["replans"] += 1
