@@ -30,8 +30,7 @@ _TRAIL_STEPS = 40  # steps of fading trail drawn behind each drone
 
 def _pack(state: EnvState, out: StepOutput) -> jax.Array:
     """Observations and the per-drone scalars in one float32 array (one device transfer)."""
-    # Exactly these columns: the events' flags are read from the state when there are
-    # events, so that without events the compiled step is the one it always was.
+    # Only these columns: without events the compiled step stays the one it always was.
     cols = [out.reward, out.clearance, out.collided, out.goal_distance, state.running_cost,
             out.terminated, out.truncated]
     extra = jnp.stack([jnp.asarray(c, jnp.float32) for c in cols], axis=-1)
@@ -239,8 +238,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self._reset_fn, self._step_fn = _compiled(self._core)
         self._params = jax.tree.map(jnp.asarray, self._core.params)  # on device once
         self._fixed_events = jax.tree.map(jnp.asarray, self._core.fixed_events)
-        self._draw = (jax.jit(self._core.draw_events) if self._core.random_events.any
-                      else None)
+        self._draw = jax.jit(self._core.draw_events) if self._core.random_events.any else None
         self._world_scenario = (scenario.replace(events=self._core.events)
                                 if options.events else scenario)
         self._episode: EpisodeEvents | None = None
@@ -382,15 +380,11 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             present = np.asarray(self._state.alive) | np.asarray(self._state.disabled)
             raise refusal(*refused, self.positions, present, self.scenario.radius, self.time)
 
-    def _column_steps(self) -> np.ndarray:
+    def _column_steps(self) -> np.ndarray:  # obstacle steps now (NEVER: dropped)
         return np.concatenate([np.asarray(s) for s in self._state.events.obstacle_steps])
 
     def world(self) -> World:
-        """The world as it is now: state, current goals, live drones and present obstacles.
-
-        ``world().from_now()`` is the planning problem from here (see
-        [`World`][tsymp_env.events.World]).
-        """
+        """The world now ([`World`][tsymp_env.events.World]; ``from_now()`` plans from here)."""
         self._require_reset("world()")
         st = self._state
         step = int(st.step)
