@@ -92,7 +92,10 @@ def algorithm_config(scenario: Scenario, algo: str, config: RLConfig, *, seed: i
     model = DefaultModelConfig(fcnet_hiddens=list(config.net_arch))
     base = PPOConfig() if algo == "ppo" else SACConfig()
     cfg = (base.environment(env, env_config=env_config)
-           .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=copies)
+           # The first sample of a remote runner compiles the env's step (tens of seconds
+           # on a loaded machine): past RLlib's 60 s default, the iteration has no samples.
+           .env_runners(num_env_runners=num_env_runners, num_envs_per_env_runner=copies,
+                        sample_timeout_s=600.0)
            .learners(num_learners=num_learners)
            .multi_agent(policies={MODULE_ID}, policy_mapping_fn=_map_to_shared)
            .rl_module(rl_module_spec=MultiRLModuleSpec(
