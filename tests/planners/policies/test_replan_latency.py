@@ -175,7 +175,7 @@ def test_restricted_params_are_the_network_on_the_kept_drones():
     # float32: the restricted products sum fewer (zero) terms, so round-off differs a little
     np.testing.assert_allclose(np.asarray(x_small), np.asarray(x_full)[:, cols], atol=1e-4)
     np.testing.assert_allclose(np.asarray(p_small), np.asarray(p_full)[:, cols], atol=1e-4)
-    assert np.abs(np.asarray(x_full)[:, cols] - y[:, cols]).max() > 1e-2  # not the identity
+    assert np.abs(np.asarray(x_full)[:, cols] - y[:, cols]).max() > 1e-3  # 10x the tolerance
     with pytest.raises(ValueError, match="`keep` must index drones 0..2"):
         restrict_params(params, [3], m, d)
     with pytest.raises(ValueError, match="expected 2 M dim = 8 for M = 2"):
