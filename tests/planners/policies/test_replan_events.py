@@ -79,6 +79,8 @@ def test_no_event_no_replan_and_unbound_policies_read_the_observations():
     assert policy.stats["replans"] == 0 and planner.calls == 0
 
 
+@pytest.mark.slow
+@pytest.mark.slow_ci
 def test_replanning_avoids_an_obstacle_that_replay_hits():
     obstacle = Circle(center=[0.0, -0.27], radius=0.04)  # on drone 0's lane, a little above it
     event = AddObstacle(time=10.0 / 3.0, obstacle=obstacle)

@@ -62,6 +62,7 @@ def test_latent_by_steps_equals_the_exponential_of_every_grid_point():
             np.testing.assert_allclose(np.asarray(b.zdot), np.asarray(a.zdot), atol=1e-10)
 
 
+@pytest.mark.slow
 def test_the_window_network_is_the_network_at_the_start_and_keeps_the_boundary():
     s = parallel_lanes(2)
     n = s.state_dim
@@ -158,6 +159,7 @@ def test_prepare_compiles_the_drone_counts_ahead_and_restricts_the_warm_start():
     assert planner.n_traces == traces  # compiled ahead: no compilation after the failure
 
 
+@pytest.mark.slow
 def test_restricted_params_are_the_network_on_the_kept_drones():
     m, d = 3, 2
     keep = [0, 2]

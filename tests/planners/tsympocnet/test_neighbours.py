@@ -196,6 +196,7 @@ def _loss_setup(kind, cutoff):
     return prob, model, lat, t, _random_params(1, prob.state_dim)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind,k", [("sum", 3), ("max", 1)])
 def test_physics_loss_and_gradient_equal_all_pairs(kind, k):
     prob, model, lat, t, params = _loss_setup(kind, 0.05)

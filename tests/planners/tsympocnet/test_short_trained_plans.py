@@ -27,7 +27,9 @@ from planners.validation.shooting import validate_by_shooting
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.scenario import Circle, Scenario
 
-pytestmark = pytest.mark.usefixtures("jax_compile_cache")
+# About 80 s on 2 cores: slow, and in the CI subset (they guard optimality and feasibility).
+pytestmark = [pytest.mark.usefixtures("jax_compile_cache"), pytest.mark.slow,
+              pytest.mark.slow_ci]
 
 FREE = Scenario(name="free", dim=2, horizon=10.0, radius=0.02, starts=[[-0.5, 0.2]],
                 goals=[[0.5, -0.3]], start_velocities=[[0.05, 0.0]])
