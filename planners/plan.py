@@ -220,6 +220,14 @@ def _fail(source: str, message: str) -> ValueError:
     return ValueError(f"{source}: not a valid tsymp plan: {message}")
 
 
+def _open_npz(path: str) -> Any:
+    """`np.load` of a plan file without pickles (ValueError naming the file on failure)."""
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, zipfile.BadZipFile) as err:
+        raise _fail(path, f"cannot read as .npz: {err}") from err
+
+
 def validate_plan(plan: Plan, source: str = "plan") -> Plan:
     """Checks meta, shapes and finiteness; returns the plan with float64 arrays.
 
@@ -282,10 +290,7 @@ def load_plan_params(path: str | os.PathLike[str]) -> Any:
     from planners.tsympocnet.checkpoint import PARAMS_PREFIX, params_from_arrays
 
     path = os.fspath(path)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise _fail(path, f"cannot read as .npz: {err}") from err
+    data = _open_npz(path)
     with data:
         names = [k for k in data.files if k.startswith(PARAMS_PREFIX)]
         if not names:
@@ -307,10 +312,7 @@ def load_plan(path: str | os.PathLike[str]) -> Plan:
             values. The message names the file and the problem.
     """
     path = os.fspath(path)
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError, zipfile.BadZipFile) as err:
-        raise _fail(path, f"cannot read as .npz: {err}") from err
+    data = _open_npz(path)
     with data:
         keys = {k for k in data.files if not k.startswith("params.")}  # load_plan_params's
         if keys != {*_ARRAYS, "meta"}:

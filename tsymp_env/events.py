@@ -27,7 +27,6 @@ obstacles); :class:`~tsymp_env.scenario.Scenario` calls it for its own ``events`
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -36,7 +35,7 @@ import numpy as np
 
 from tsymp_env.checks import check_float, check_int
 from tsymp_env.geometry import Geometry, clearances_numpy
-from tsymp_env.scenario import Box, Circle, Segment, _array, _obstacle_from_dict
+from tsymp_env.scenario import Box, Circle, Segment, _array, _obstacle_from_dict, read_json
 
 if TYPE_CHECKING:
     from tsymp_env.scenario import Scenario
@@ -190,11 +189,7 @@ def load_events(path: str | os.PathLike[str]) -> tuple[Event, ...]:
             names the file and the event's index).
     """
     path = os.fspath(path)
-    with open(path, encoding="utf-8") as f:
-        try:
-            data = json.load(f)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not valid JSON: {err}") from err
+    data = read_json(path)
     try:
         return events_from_list(data, source=path)
     except (TypeError, ValueError) as err:

@@ -318,6 +318,15 @@ def _obstacle_from_dict(data: Any, key: str, source: str) -> Obstacle:
         raise type(err)(f"{source}: `{key}`: {err}") from err
 
 
+def read_json(path: str) -> Any:
+    """The JSON document in `path` (ValueError naming the file if it is not valid JSON)."""
+    with open(path, encoding="utf-8") as f:
+        try:
+            return json.load(f)
+        except json.JSONDecodeError as err:
+            raise ValueError(f"{path}: not valid JSON: {err}") from err
+
+
 def load_scenario(path: str | os.PathLike[str]) -> Scenario:
     """Reads a scenario JSON file.
 
@@ -327,12 +336,7 @@ def load_scenario(path: str | os.PathLike[str]) -> Scenario:
             names the file, the key and the problem.
     """
     path = os.fspath(path)
-    with open(path, encoding="utf-8") as f:
-        try:
-            data = json.load(f)
-        except json.JSONDecodeError as err:
-            raise ValueError(f"{path}: not valid JSON: {err}") from err
-    return Scenario.from_dict(data, source=path)
+    return Scenario.from_dict(read_json(path), source=path)
 
 
 def save_scenario(scenario: Scenario, path: str | os.PathLike[str]) -> None:
