@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import os
 from collections.abc import Mapping
 from typing import Any
@@ -60,6 +62,26 @@ def _compiled(core: SwarmCore) -> tuple[Any, Any]:
 
         _COMPILED[key] = jax.jit(reset), jax.jit(step)
     return _COMPILED[key]
+
+
+_DRAWS: dict[tuple, Any] = {}
+
+
+def _compiled_draw(core: SwarmCore) -> Any:
+    """The jitted random-event draw of `core` (None without random events).
+
+    The draw holds the scenario's numbers as constants, so it is keyed by the scenario's
+    content and the random-event settings: every env of the same scenario and options
+    reuses one compilation (a new jit per env took seconds at each first reset).
+    """
+    r = core.random_events
+    if not r.any:
+        return None
+    key = (json.dumps(core.scenario.to_dict(), sort_keys=True), r.dt, r.n_steps, r.obstacles,
+           r.goal_changes, r.failures, tuple(r.window), r.obstacle_radius, r.candidates)
+    if key not in _DRAWS:
+        _DRAWS[key] = jax.jit(core.draw_events)
+    return _DRAWS[key]
 
 
 class DroneSwarmEnv(ParallelEnv, EzPickle):
@@ -238,7 +260,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         self._reset_fn, self._step_fn = _compiled(self._core)
         self._params = jax.tree.map(jnp.asarray, self._core.params)  # on device once
         self._fixed_events = jax.tree.map(jnp.asarray, self._core.fixed_events)
-        self._draw = jax.jit(self._core.draw_events) if self._core.random_events.any else None
+        self._draw = _compiled_draw(self._core)
         self._world_scenario = (scenario.replace(events=self._core.events)
                                 if options.events else scenario)
         self._episode: EpisodeEvents | None = None

@@ -57,6 +57,7 @@ def test_tsymp_plan_errors(tmp_path, capsys, monkeypatch):
         main(["plan", "--scenario", "room_swap", "--method", "sympnet"])
 
 
+@pytest.mark.slow  # about 17 s; `tsymp plan` and `tsymp demo` run the same pipeline
 def test_example_quick_mode(tmp_path, capsys):
     module = load_script("examples/plan_room_swap.py")
     assert module.main(["--quick", "--agents", "4", "--out", str(tmp_path)]) == 0

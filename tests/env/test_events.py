@@ -253,6 +253,14 @@ def test_random_events_are_seeded(seed):
     assert all(lo - 1e-9 <= e["time"] <= hi + 1e-9 for e in first)
 
 
+def test_envs_of_one_scenario_share_one_compiled_draw():
+    _, a = drawn(0)
+    _, b = drawn(0)
+    assert a._draw is b._draw  # a new env compiles no new draw (it took seconds per env)
+    _, c = drawn(0, random_obstacles=1)
+    assert c._draw is not a._draw  # other settings: another program
+
+
 def test_random_goals_are_free_and_random_obstacles_appear_clear_of_the_drones():
     for seed in range(4):
         _, env = drawn(seed, random_failures=0)

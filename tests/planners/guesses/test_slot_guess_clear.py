@@ -93,7 +93,8 @@ def test_path_costates_satisfy_the_hamiltonian_equations_without_the_penalty():
             w, v = bump_paths(*_ends(s), s.horizon, times / s.horizon, offsets)
             x = np.concatenate([w.reshape(len(times), -1), v.reshape(len(times), -1)], -1)
             p = path_costates(problem, times, w, v)
-            field = jax.vmap(problem.hamiltonian_vector_field, in_axes=(0, 0, None, None))
+            field = jax.jit(jax.vmap(problem.hamiltonian_vector_field,
+                                     in_axes=(0, 0, None, None)))  # one compilation
             dx, dp = (np.asarray(a) for a in field(jnp.asarray(x), jnp.asarray(p), 0.0, 1e-3))
             inner = slice(10, -10)
             np.testing.assert_allclose(np.gradient(x, times, axis=0)[inner], dx[inner], atol=1e-5)

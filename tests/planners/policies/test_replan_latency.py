@@ -107,6 +107,7 @@ def test_padding_obstacles_changes_no_penalty(kind):
         pad_geometry(s.geometry(), ObstacleCapacity(0, 0, 0), s.dim)
 
 
+@pytest.mark.slow  # about 15 s (one compilation of the re-plan program)
 def test_the_replan_program_compiles_once_for_every_remaining_horizon():
     s = parallel_lanes(2)
     planner = TSympOCNetReplanner(s, TINY)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -44,9 +45,15 @@ def setting():
     return problem, latent, jnp.linspace(0.0, T, 33)
 
 
-def test_physics_loss_vanishes_at_the_exact_solution(setting):
+def _loss(setting, bw: float, dw: float = 0.0, dv: float = 0.0):
+    """The physics loss of the shifted cubic, jitted (one compilation, not one per operation)."""
     problem, latent, t = setting
-    loss, h_min = physics_loss(cubic_model(), problem, None, latent, t, 1e-3, 1e-3, 7.0)
+    return jax.jit(lambda t: physics_loss(cubic_model(dw, dv), problem, None, latent, t, 1e-3,
+                                          1e-3, bw))(t)
+
+
+def test_physics_loss_vanishes_at_the_exact_solution(setting):
+    loss, h_min = _loss(setting, 7.0)
     assert float(loss) < 1e-12
     assert float(h_min) == np.inf  # no constraint at all
 
@@ -56,9 +63,8 @@ def test_physics_loss_off_the_solution_is_the_hand_computed_value(setting, c):
     """Positions shifted by c: only the boundary term, bw ((2 c^2 / 4) + (2 c^2 / 4)) / 2.
     Velocities shifted by c as well: x' - dH/dp = -c on the position rows (half of the
     four entries) adds c^2 / 2, and the boundary error doubles."""
-    problem, latent, t = setting
     bw = 7.0
-    loss, _ = physics_loss(cubic_model(dw=c), problem, None, latent, t, 1e-3, 1e-3, bw)
+    loss, _ = _loss(setting, bw, dw=c)
     assert float(loss) == pytest.approx(bw * c**2 / 2, rel=1e-4)
-    loss, _ = physics_loss(cubic_model(dw=c, dv=c), problem, None, latent, t, 1e-3, 1e-3, bw)
+    loss, _ = _loss(setting, bw, dw=c, dv=c)
     assert float(loss) == pytest.approx(c**2 / 2 + bw * c**2, rel=1e-4)

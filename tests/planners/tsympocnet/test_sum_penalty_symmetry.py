@@ -47,11 +47,12 @@ def _fields(cutoff: float, share: float):
                                    np.concatenate([m @ b for m in rot])])
 
         x4 = spread(w, v)
-        h_pairs = np.asarray(p4.constraints(jnp.asarray(x4)))[-6:]
+        h_pairs = np.asarray(jax.jit(p4.constraints)(jnp.asarray(x4)))[-6:]
         eps, l = 4.096e-4, 4.096e-4
-        dx4, dp4 = (np.asarray(a) for a in p4.hamiltonian_vector_field(
+        # jitted: one compilation each, not one per operation
+        dx4, dp4 = (np.asarray(a) for a in jax.jit(p4.hamiltonian_vector_field)(
             jnp.asarray(x4), jnp.asarray(spread(pw, pv)), eps, l))
-        dx1, dp1 = (np.asarray(a) for a in p1.hamiltonian_vector_field(
+        dx1, dp1 = (np.asarray(a) for a in jax.jit(p1.hamiltonian_vector_field)(
             jnp.asarray(np.concatenate([w, v])), jnp.asarray(np.concatenate([pw, pv])),
             eps * share, l))
     return h_pairs, (dx4, dp4), (spread(dx1[:2], dx1[2:]), spread(dp1[:2], dp1[2:]))
