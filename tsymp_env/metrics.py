@@ -110,12 +110,16 @@ def _minima(positions: jax.Array, geometry: Any, radius: float) -> tuple[jax.Arr
     return tuple(jnp.min(m) for m in jax.lax.map(one, positions))
 
 
-def clearance_minima(scenario: Scenario, positions: np.ndarray) -> dict[str, float | None]:
+def clearance_minima(scenario: Scenario, positions: np.ndarray,
+                     geometry: Any = None) -> dict[str, float | None]:
     """Minimum pair, obstacle and wall clearance over all times.
 
     Args:
         scenario: Geometry and drone radius.
         positions: Shape (K, n_agents, dim).
+        geometry: Used instead of ``scenario.geometry()`` when given (e.g. the same
+            obstacles padded with far-away ones, so that one compilation serves
+            several obstacle counts).
 
     Returns:
         ``min_pair_clearance`` (the paper's D), ``min_obstacle_clearance``,
@@ -123,8 +127,9 @@ def clearance_minima(scenario: Scenario, positions: np.ndarray) -> dict[str, flo
         where there is no constraint of that kind.
     """
     positions = np.asarray(positions, np.float64)
-    pair, obstacle, wall = (float(v) for v in _minima(jnp.asarray(positions),
-                                                       scenario.geometry(), scenario.radius))
+    geometry = scenario.geometry() if geometry is None else geometry
+    pair, obstacle, wall = (float(v) for v in _minima(jnp.asarray(positions), geometry,
+                                                       scenario.radius))
     values = {"min_pair_clearance": pair, "min_obstacle_clearance": obstacle,
               "min_wall_clearance": wall}
     finite = [v for v in values.values() if np.isfinite(v)]

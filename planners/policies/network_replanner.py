@@ -84,6 +84,8 @@ class TSympOCNetReplanner:
         prepare_failures: :meth:`prepare` also compiles the programs of up to this many
             fewer drones (disabled drones leave the re-plans), so that no re-plan after
             a failure waits for a compilation.
+        knot_stride: The flown path is the clamped cubic spline through every this many
+            of the `n_out` planned positions (and the last).
 
     Raises:
         TypeError: If `config` is not a TSympOCNetConfig.
@@ -92,7 +94,8 @@ class TSympOCNetReplanner:
 
     def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, margin: float = 0.0,
                  seed: int = 0, n_out: int = 201,
-                 extra_obstacles: tuple[int, int, int] = (2, 0, 0), prepare_failures: int = 1):
+                 extra_obstacles: tuple[int, int, int] = (2, 0, 0), prepare_failures: int = 1,
+                 knot_stride: int = 4):
         if not isinstance(config, TSympOCNetConfig):
             raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
         self.scenario, self.config = scenario, config
@@ -104,6 +107,7 @@ class TSympOCNetReplanner:
                              f"{extra_obstacles!r}")
         extra = [check_int("extra_obstacles", n, minimum=0) for n in extra_obstacles]
         self.prepare_failures = check_int("prepare_failures", prepare_failures, minimum=0)
+        self.knot_stride = check_int("knot_stride", knot_stride, minimum=1)
         g = scenario.geometry()
         self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra[0],
                                          g.segment_half_widths.shape[0] + extra[1],
@@ -218,13 +222,17 @@ class TSympOCNetReplanner:
                                    p[:, m * d:].reshape(k, m, d)], axis=-1)
         finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
         if finite:
-            # The checked path is what flies: velocities and controls are the positions'
-            # derivatives (clamped to the boundary velocities), so the tracker's reference is
-            # dynamically consistent even where a few Adam steps leave a residual between
-            # the network's x, its velocities and u = B^T p.
-            spline = CubicSpline(times, positions, axis=0, bc_type=(
+            # The checked path is what flies: a cubic spline through every `knot_stride`-th
+            # planned position, clamped to the boundary velocities, gives the positions,
+            # velocities and controls, so the tracker's reference is dynamically consistent
+            # even where a few Adam steps leave a residual between the network's x, its
+            # velocities and u = B^T p. Where the path leaves the start with another
+            # velocity than the drone's, the clamped spline turns it over one knot
+            # interval: a few environment steps, not a spike between two samples.
+            knots = np.unique(np.r_[np.arange(0, k, self.knot_stride), k - 1])
+            spline = CubicSpline(times[knots], positions[knots], axis=0, bc_type=(
                 (1, scenario.start_velocities), (1, scenario.goal_velocities)))
-            velocities = spline(times, 1)
+            positions, velocities = spline(times), spline(times, 1)
             controls = spline(times, 2) + scenario.drag * velocities * np.abs(velocities)
         else:
             velocities, controls = x[:, m * d:].reshape(k, m, d), p[:, m * d:].reshape(k, m, d)

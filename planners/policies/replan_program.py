@@ -12,11 +12,16 @@ depend only on the number of drones, so the program compiles once per drone coun
 
 The network is the plan's TL-SympNet on the window [t_k, T] of the original clock:
 its time MLPs read tau = (t_k + s) / T at the window time s in [0, T_r], and the "up"
-modules vanish at both ends of the window (factor sigma (1 - sigma), sigma = s / T_r),
-so the plan starts and ends exactly at the latent's boundary states. At t_k = 0 and
-T_r = T this is the network of :mod:`planners.tsympocnet.network` itself, so the first
-plan's parameters are the natural warm start of the first re-plan, and each re-plan's
-parameters the warm start of the next (they share the clock).
+modules vanish to second order at both ends of the window (factor (sigma (1 - sigma))^2,
+sigma = s / T_r, where the first plan's network has sigma (1 - sigma)), so the plan
+starts and ends exactly at the latent's boundary states and with the latent's rates:
+a re-plan leaves the current state with the drones' current velocity. With the first
+order factor the path left the start along another tangent than the drones' velocity
+(about 0.1 m/s off after 100 Adam steps on room_swap M = 8), a kink that the tracker
+could not follow where the new plan took over (1 to 8 cm off the checked path, into a
+pop-up obstacle). The first plan's parameters are the warm start of the first re-plan
+(the same modules and clock, a slightly different map), and each re-plan's parameters
+the warm start of the next.
 """
 
 from __future__ import annotations
@@ -121,7 +126,7 @@ def window_trajectory(params: network.TLSympNetParams, latent: LatentTrajectory,
         x, p = y, q
         for i in range(params.K.shape[0]):
             kind = network.module_kind(i)
-            coeff = sigma * (1.0 - sigma) * raw[i] if kind == "up" else raw[i]
+            coeff = (sigma * (1.0 - sigma))**2 * raw[i] if kind == "up" else raw[i]
             x, p = network.apply_module(params.K[i], params.b[i], coeff, kind, x, p)
         return x, p
 

@@ -6,13 +6,17 @@ import math
 import time
 from typing import Any, NamedTuple
 
+import jax
 import numpy as np
 
 from planners.plan import Plan
 from planners.policies.base import Planner, _PolicyBase, _Tracker, make_tracker
 from planners.policies.observation import env_spec
 from planners.policies.reference import check_plan_matches
-from tsymp_env.checks import check_int
+from planners.policies.replan_program import ObstacleCapacity, pad_geometry
+from tsymp_env.checks import check_bool, check_int
+from tsymp_env.dynamics import rk4_step
+from tsymp_env.geometry import clearances_numpy
 from tsymp_env.metrics import clearance_minima
 from tsymp_env.scenario import Scenario
 
@@ -85,9 +89,19 @@ class ReplanningPolicy(_PolicyBase):
     The world does not wait for a re-plan. With ``latency="measured"`` the wall-clock
     time L of the re-plan started at step k (planner, checks and tracker) is measured
     and the drones keep flying the previous plan until step k + ceil(L / dt), when the
-    new plan (made from the state at step k) takes over; a float fixes L instead (0.0:
-    the new plan flies at once), so a run is reproducible. One re-plan is computed at
-    a time: a re-plan due while another is pending starts once it has switched.
+    new plan takes over; a float fixes L instead (0.0: the new plan flies at once), so
+    a run is reproducible. With `predict` (the default) the re-plan does not start from
+    the state at step k but from the state predicted at the step k + D where it is
+    expected to take over: the previous plan's tracker flown D steps ahead through the
+    environment's own integrator (no noise or wind), D = ceil(L_e / dt) for the
+    expected latency L_e (the fixed latency, or 1.25 times the largest of the last five
+    measured ones; at :meth:`bind` one re-plan is timed when the planner has
+    ``prepare``); where the predicted state overlaps an obstacle or a drone, D is
+    halved until it does not (down to 0). The new plan then flies from step
+    k + max(D, ceil(L / dt)). One
+    re-plan is computed at a time: a re-plan due while another is pending starts once
+    it has switched, except on an event, which drops the pending re-plan (it was made
+    for the world before the event) and starts a new one at once.
 
     A re-plan that cannot be made (the state overlaps, the planner raises), that the
     planner reports as not converged (``plan.meta.metric("converged")`` False, as IPOPT
@@ -97,11 +111,14 @@ class ReplanningPolicy(_PolicyBase):
     current plan is kept.
 
     :attr:`stats` (per episode): ``replans``, ``replan_failures``, ``replan_rejected``,
+    ``replan_superseded`` (pending re-plans dropped by an event), ``replan_shortened``
+    (predictions cut back because the predicted state overlapped),
     ``replan_seconds``, ``failures`` (messages), ``event_replans``, and per re-plan
     started, ``replan_latencies`` (seconds, as measured), ``replan_budgets`` (the
     simulated time it had: `every` dt), ``replan_steps`` (the step it started from),
-    ``replan_delays`` (steps flown on the previous plan) and ``replan_clearances`` (the
-    least planned clearance against the true radius and the world of the re-plan).
+    ``replan_delays`` (steps flown on the previous plan), ``replan_lookaheads`` (D) and
+    ``replan_clearances`` (the least planned clearance against the true radius and the
+    world of the re-plan).
     :attr:`latency_log` keeps every re-plan's (latency, budget) since :meth:`bind`, across
     episodes.
 
@@ -121,6 +138,8 @@ class ReplanningPolicy(_PolicyBase):
             true radius) is below this and below the current plan's; None accepts every
             re-plan.
         latency: "measured" or a fixed latency in seconds >= 0 (see above).
+        predict: Plan from the state predicted at the step the re-plan takes over
+            (see above); False plans from the state at the step it starts.
         dt: As for `PlanTrackingPolicy` when no `env` is given.
         n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
         sampling: How the plan is sampled on the step grid (`PlanTrackingPolicy`'s).
@@ -132,7 +151,8 @@ class ReplanningPolicy(_PolicyBase):
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
-                 dt: float | None = None, n_substeps: int = 1, sampling: str = "midpoint",
+                 predict: bool = True, dt: float | None = None, n_substeps: int = 1,
+                 sampling: str = "midpoint",
                  **tracking: float):
         if not callable(getattr(planner, "plan", None)):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "
@@ -159,12 +179,14 @@ class ReplanningPolicy(_PolicyBase):
         self.min_remaining_steps, self.sampling = min_remaining_steps, sampling
         self.min_plan_clearance = min_plan_clearance
         self.latency = latency if latency == "measured" else float(latency)
+        self.predict = check_bool("predict", predict)
         self.weights = {**defaults, **{k: float(v) for k, v in tracking.items()}}
         self.initial_plan, self.initial_warm_start = plan, warm_start
         self._configure(base, env, dt, n_substeps, 0.0 if plan is None else plan.margin)
         self._first: _Tracker | None = None
         self._world = None if env is None else _world_of(env)
         self.latency_log: list[dict[str, float]] = []
+        self._timed: float | None = None  # one timed re-plan at bind (the first L_e)
         self.reset()
 
     def bind(self, env: Any) -> ReplanningPolicy:
@@ -181,9 +203,13 @@ class ReplanningPolicy(_PolicyBase):
         self.n_substeps = spec.n_substeps
         self._world = _world_of(env)
         prepare = getattr(self.planner, "prepare", None)
+        self.latency_log, self._timed = [], None
         if callable(prepare):
             prepare(self.scenario, self.initial_warm_start)
-        self.latency_log = []
+            start = time.perf_counter()
+            plan, _ = self.planner.plan(self.scenario, self.initial_warm_start)
+            self._timed = time.perf_counter() - start  # the first expected latency
+            self._warm_up(plan)
         self.reset()
         return self
 
@@ -198,20 +224,56 @@ class ReplanningPolicy(_PolicyBase):
         self.version = 0
         self.last_plan_step: int | None = None if self._first is None else 0
         self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
+                                      "replan_superseded": 0, "replan_shortened": 0,
                                       "replan_seconds": 0.0, "failures": [],
                                       "event_replans": 0, "replan_latencies": [],
                                       "replan_budgets": [], "replan_steps": [],
-                                      "replan_delays": [], "replan_clearances": []}
+                                      "replan_delays": [], "replan_lookaheads": [],
+                                      "replan_clearances": []}
 
     def _track(self, plan: Plan, k0: int) -> _Tracker:
         return make_tracker(plan, self.scenario, self.dt, k0, self.n_steps, self.n_substeps,
                             self.sampling, self.weights)
 
+    def _expected_latency(self) -> float:
+        """L_e: the fixed latency, or 1.25 x the largest of the last five measured."""
+        if self.latency != "measured":
+            return self.latency
+        recent = [e["latency"] for e in self.latency_log[-5:]]
+        if not recent and self._timed is not None:
+            recent = [self._timed]
+        return 1.25 * max(recent) if recent else 0.0
+
+    def _lookahead(self, k: int) -> int:
+        """D: the steps the current plan is expected to fly before a re-plan from k."""
+        if not self.predict:
+            return 0
+        d = int(math.ceil(self._expected_latency() / self.dt - 1e-9))
+        return max(0, min(d, self.n_steps - k - self.min_remaining_steps))
+
+    def _predict(self, positions: np.ndarray, velocities: np.ndarray, k: int, steps: int,
+                 live: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The states of the current tracker flying `steps` steps from step k (no noise):
+        positions and velocities, each of shape (steps + 1, M, dim)."""
+        w, v = np.nan_to_num(positions), np.nan_to_num(velocities)
+        ws, vs = [w], [v]
+        for j in range(steps):
+            u = self.tracker.control(w, v, k + j)
+            u[~live] = 0.0
+            w, v = (np.asarray(a, np.float64) for a in _step(w, v, u, self.dt,
+                                                             self.scenario.drag,
+                                                             self.n_substeps))
+            ws.append(w)
+            vs.append(v)
+        return np.stack(ws), np.stack(vs)
+
     def _subproblem(self, world: Any, positions: np.ndarray, velocities: np.ndarray,
                     k: int) -> tuple[Scenario, np.ndarray]:
-        """The re-plan's scenario and the drones it plans for (a bool mask over all)."""
+        """The re-plan's scenario from step k and the drones it plans for (a bool mask)."""
         s = self.scenario
         if world is not None:
+            world = world._replace(time=k * self.dt, step=k, positions=positions,
+                                   velocities=velocities)
             return world.from_now(name=f"{s.name}_from_step_{k}"), np.asarray(world.live, bool)
         sub = s.replace(name=f"{s.name}_from_step_{k}", starts=positions,
                         start_velocities=velocities, horizon=s.horizon - k * self.dt)
@@ -231,17 +293,62 @@ class ReplanningPolicy(_PolicyBase):
         return plan._replace(times=times, **full)
 
     def _least_clearance(self, sub: Scenario, positions: np.ndarray) -> float:
-        least = clearance_minima(sub, positions)["min_clearance"]
-        return math.inf if least is None else float(least)
+        """The least clearance of `positions` in the world of `sub` (true radius).
+
+        The obstacles are padded (far away) to a few sizes, so that a pop-up obstacle or
+        a failed drone compiles no new check in the middle of an episode.
+        """
+        g = sub.geometry()
+        counts = (g.circle_radii.shape[0], g.segment_half_widths.shape[0], g.box_lows.shape[0])
+        capacity = ObstacleCapacity(*(_bucket(n, minimum=4 if kind == 0 else 0)
+                                      for kind, n in enumerate(counts)))
+        least = clearance_minima(sub, positions, pad_geometry(g, capacity, sub.dim))
+        return math.inf if least["min_clearance"] is None else float(least["min_clearance"])
+
+    def _warm_up(self, plan: Plan) -> None:
+        """Compiles what a re-plan needs before the first episode, not during it.
+
+        From a re-plan `plan` of the whole scenario: the clearance checks of its paths for
+        M and M - 1 drones, the validation of a re-plan's scenario with up to two more
+        circles (pop-up obstacles, a failed drone), the LQR gains of a new plan and the
+        integrator of the prediction.
+        """
+        s = self.scenario
+        g = s.geometry()
+        self._track(plan, 0)
+        for m in {s.n_agents, max(1, s.n_agents - 1)}:
+            self._least_clearance(s, np.asarray(plan.positions)[:, :m])
+            for extra in range(3):
+                capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra,
+                                            g.segment_half_widths.shape[0], g.box_lows.shape[0])
+                clearances_numpy(s.starts[:m], pad_geometry(g, capacity, s.dim), s.radius)
+        _step(s.starts, s.start_velocities, np.zeros_like(s.starts), self.dt, s.drag,
+              self.n_substeps)
 
     def _replan(self, world: Any, positions: np.ndarray, velocities: np.ndarray, k: int,
-                event: bool) -> None:
+                event: bool, lookahead: bool = True) -> None:
         start = time.perf_counter()
+        ahead = self._lookahead(k) if lookahead else 0
         try:
-            sub, live = self._subproblem(world, positions, velocities, k)
+            if ahead:
+                live_now = (np.ones(self.scenario.n_agents, bool) if world is None
+                            else ~np.asarray(world.disabled, bool))
+                path = self._predict(positions, velocities, k, ahead, live_now & self.live)
+                while ahead:
+                    w, v = path[0][ahead], path[1][ahead]
+                    try:
+                        sub, live = self._subproblem(world, w, v, k + ahead)
+                        break
+                    except ValueError:  # the predicted state overlaps: look less far ahead
+                        self.stats["replan_shortened"] += 1
+                        ahead //= 2
+            if not ahead:
+                w = positions
+                sub, live = self._subproblem(world, positions, velocities, k)
         except ValueError as err:  # no time left, or the state overlaps: keep the current plan
             self._failed(k, err)
             return
+        k_plan = k + ahead  # the step the new plan starts from
         agents = np.flatnonzero(live)
         warm = self.warm_start
         if not np.array_equal(agents, self.warm_agents):
@@ -257,14 +364,14 @@ class ReplanningPolicy(_PolicyBase):
             least = self._least_clearance(sub, np.asarray(plan.positions))
             if self.min_plan_clearance is not None:
                 if least < self.min_plan_clearance:
-                    j = int(np.clip(k - self.tracker.k0, 0, self.tracker.reference.n_steps))
+                    j = int(np.clip(k_plan - self.tracker.k0, 0,
+                                    self.tracker.reference.n_steps))
                     now = self._least_clearance(sub, self.tracker.reference.positions[j:, live])
                     if least <= now:
                         self.stats["replan_rejected"] += 1
                         raise ValueError(f"re-plan rejected: its least clearance {least:.4g} is "
                                          f"below min_plan_clearance = {self.min_plan_clearance}")
-            t = k * self.dt
-            tracker = self._track(self._full_plan(plan, live, positions, t), k)
+            tracker = self._track(self._full_plan(plan, live, w, k_plan * self.dt), k_plan)
         except (ValueError, RuntimeError, FloatingPointError) as err:
             self._failed(k, err)
             return
@@ -272,11 +379,11 @@ class ReplanningPolicy(_PolicyBase):
             seconds = time.perf_counter() - start
             self.stats["replan_seconds"] += seconds
         latency = seconds if self.latency == "measured" else self.latency
-        delay = int(math.ceil(latency / self.dt - 1e-9))
+        delay = max(ahead, int(math.ceil(latency / self.dt - 1e-9)))
         budget = self.every * self.dt
         for name, value in (("replan_latencies", latency), ("replan_budgets", budget),
                             ("replan_steps", k), ("replan_delays", delay),
-                            ("replan_clearances", least)):
+                            ("replan_lookaheads", ahead), ("replan_clearances", least)):
             self.stats[name].append(value)
         self.latency_log.append({"latency": latency, "budget": budget, "event": event})
         self.stats["replans"] += 1
@@ -303,7 +410,7 @@ class ReplanningPolicy(_PolicyBase):
             return
         world = self._world() if self._world is not None else None
         self.tracker = self._track(_hold(self.scenario, positions), k)
-        self._replan(world, positions, velocities, k, event=False)
+        self._replan(world, positions, velocities, k, event=False, lookahead=False)
         if self.pending is None:
             raise RuntimeError(f"the first plan failed: {self.stats['failures'][-1]}")
         self.pending = self.pending._replace(switch_step=k)  # nothing flies before it
@@ -318,6 +425,9 @@ class ReplanningPolicy(_PolicyBase):
         self._switch(k)
         world = self._world() if self._world is not None else None
         event = world is not None and world.version != self.version
+        if event and self.pending is not None:  # made for the world before the event
+            self.pending = None
+            self.stats["replan_superseded"] += 1
         due = event or k - self.last_plan_step >= self.every
         if (not due and self.error_threshold is not None
                 and k > self.last_plan_step):
@@ -337,6 +447,14 @@ class ReplanningPolicy(_PolicyBase):
         u = self.tracker.control(positions, velocities, k)
         u[~self.live] = 0.0
         return u
+
+
+_step = jax.jit(rk4_step, static_argnames=("n_substeps",))  # the environment's integrator
+
+
+def _bucket(n: int, minimum: int) -> int:
+    """The padded size of `n` obstacles of a kind: `minimum`, or the next power of two."""
+    return max(minimum, 1 << max(0, n - 1).bit_length()) if n or minimum else 0
 
 
 def _hold(scenario: Scenario, positions: np.ndarray) -> Plan:

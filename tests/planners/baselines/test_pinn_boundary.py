@@ -9,7 +9,7 @@ from planners.baselines.pinn import pinn_model
 from planners.pipeline import plan_scenario
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
-from planners.tsympocnet.trainer import Trainer, train
+from planners.tsympocnet.trainer import Trainer
 from tsymp_env.builtins import make_scenario
 
 pytestmark = pytest.mark.usefixtures("jax_compile_cache")
@@ -19,7 +19,13 @@ CFG = TSympOCNetConfig(pinn_width=16, pinn_depth=2, stages=1, adam_steps=300, lb
                        activation="tanh")
 
 
-def test_pinn_learns_boundary_and_lowers_loss():
+@pytest.fixture(scope="module")
+def pinn_plan():
+    """One short PINN plan of single_obstacle (300 Adam steps), shared by the tests below."""
+    return plan_scenario("single_obstacle", method="pinn", config=CFG, n_times=51)
+
+
+def test_pinn_learns_boundary_and_lowers_loss(pinn_plan):
     s = make_scenario("single_obstacle")
     prob = ControlProblem.from_scenario(s)
     model = pinn_model(prob, CFG)
@@ -27,21 +33,13 @@ def test_pinn_learns_boundary_and_lowers_loss():
     data = tr.stage_data(prob, CFG.eps0, CFG.l0)
     init = model.init(jax.random.PRNGKey(0))
     loss0 = float(tr.evaluate(init, data)[0])
-    result = train(prob, CFG, pinn_model, key=jax.random.PRNGKey(0))
-    loss1 = float(tr.evaluate(result.params, data)[0])
+    loss1 = float(tr.evaluate(pinn_plan.params, data)[0])
     assert loss1 < loss0 / 10
     x, *_ = jax.jit(lambda p: model.trajectory(p, data.latent, jnp.asarray([0.0, 10.0])))(
-        result.params)
+        pinn_plan.params)
     # boundary held by the penalty only: close (seeds 0-2 read 2e-4 to 1.4e-3), not exact
     err = np.abs(np.asarray(x) - np.stack([prob.x0, prob.xT]))
     assert err.max() < 5e-3  # a tenth of the drone radius
-
-
-@pytest.fixture(scope="module")
-def pinn_plan():
-    """One short PINN plan of single_obstacle, shared by the tests that read it."""
-    return plan_scenario("single_obstacle", method="pinn", config=CFG.replace(adam_steps=50),
-                         n_times=51)
 
 
 def test_plan_with_pinn_method(pinn_plan):

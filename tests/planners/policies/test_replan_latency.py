@@ -20,8 +20,7 @@ from planners.policies.replan_program import (
 from planners.policies.replanning import ReplanningPolicy
 from planners.problem import ControlProblem
 from planners.tsympocnet import network
-from planners.tsympocnet.latent import solve_latent
-from planners.tsympocnet.loss import tsympocnet_trajectory
+from planners.tsympocnet.latent import interpolate_latent, solve_latent
 from planners.tsympocnet.presets import preset
 from tsymp_env.env import DroneSwarmEnv
 from tsymp_env.scenario import Box, Circle
@@ -63,29 +62,27 @@ def test_latent_by_steps_equals_the_exponential_of_every_grid_point():
 
 
 @pytest.mark.slow
-def test_the_window_network_is_the_network_at_the_start_and_keeps_the_boundary():
+def test_the_window_network_keeps_the_boundary_states_and_their_rates():
+    """x(0), x(T_r) are the latent's boundary states, and so are x'(0), x'(T_r): the
+    re-plan leaves the current state with the drones' current velocity (no kink where
+    the new plan takes over), while inside the window the network bends the path."""
     s = parallel_lanes(2)
     n = s.state_dim
-    params = _random_params(n)
+    params = _random_params(n, scale=30.0)
     with jax.enable_x64(True):
         params = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float64), params)
-        latent = solve_latent(ControlProblem.from_scenario(s), 200, jnp.float64)
-        t = jnp.linspace(0.0, s.horizon, 37)
-        full = jax.jit(tsympocnet_trajectory, static_argnums=(3, 4))(params, latent, t,
-                                                                     s.horizon, "swish")
         window_fn = jax.jit(window_trajectory, static_argnums=(5, 6))
-        window = window_fn(params, latent, t, jnp.asarray(s.horizon), jnp.asarray(0.0),
-                           s.horizon, "swish")
-        for a, b in zip(full, window):
-            np.testing.assert_allclose(np.asarray(b), np.asarray(a), atol=1e-12)
-        # A later window: x(0) and x(T_r) are the latent's boundary states exactly.
-        sub = _sub(s, 3.7)
-        late = solve_latent(ControlProblem.from_scenario(sub), 200, jnp.float64)
-        ends = jnp.asarray([0.0, sub.horizon])
-        x = window_fn(params, late, ends, jnp.asarray(sub.horizon), jnp.asarray(3.7),
-                      s.horizon, "swish")[0]
-        np.testing.assert_allclose(np.asarray(x[0]), np.asarray(late.x0), atol=1e-12)
-        np.testing.assert_allclose(np.asarray(x[1]), np.asarray(late.xT), atol=1e-12)
+        for t0 in (0.0, 3.7):
+            sub = _sub(s, t0)
+            late = solve_latent(ControlProblem.from_scenario(sub), 200, jnp.float64)
+            s_ = jnp.asarray([0.0, 0.5 * sub.horizon, sub.horizon])
+            x, _, xdot, _ = (np.asarray(a) for a in window_fn(
+                params, late, s_, jnp.asarray(sub.horizon), jnp.asarray(t0), s.horizon,
+                "swish"))
+            z, zdot = (np.asarray(a) for a in interpolate_latent(late, s_, sub.horizon))
+            np.testing.assert_allclose(x[[0, 2]], z[[0, 2], :n], atol=1e-12)
+            np.testing.assert_allclose(xdot[[0, 2]], zdot[[0, 2], :n], atol=1e-10)
+            assert np.abs(x[1] - z[1, :n]).max() > 1e-6  # bent inside
 
 
 @pytest.mark.parametrize("kind", ["max", "sum"])
@@ -224,9 +221,44 @@ def test_measured_latency_is_the_wall_clock_time_of_the_replan():
     rollout(policy, env, seed=0)
     latencies = policy.stats["replan_latencies"]
     assert len(latencies) == 2 and all(0.12 <= v < 2.0 for v in latencies)
-    assert all(d == int(np.ceil(v / 0.05)) for d, v in zip(policy.stats["replan_delays"],
-                                                           latencies))
+    # The first re-plan expects no latency (nothing measured yet, no `prepare` to time);
+    # the second expects 1.25 times the first, and flies after the longer of the two.
+    ahead = policy.stats["replan_lookaheads"]
+    assert ahead == [0, int(np.ceil(1.25 * latencies[0] / 0.05 - 1e-9))]
+    assert policy.stats["replan_delays"] == [max(a, int(np.ceil(v / 0.05 - 1e-9)))
+                                            for a, v in zip(ahead, latencies)]
     assert len(policy.latency_log) == 2
+
+
+class _Recording(CubicPlanner):
+    """The cubic planner, keeping the scenario of every call."""
+
+    def __init__(self):
+        super().__init__()
+        self.scenarios = []
+
+    def plan(self, scenario, warm_start=None):
+        self.scenarios.append(scenario)
+        return super().plan(scenario, warm_start)
+
+
+@pytest.mark.parametrize("predict", [True, False])
+def test_a_replan_starts_from_the_state_where_it_will_take_over(predict):
+    env = DroneSwarmEnv(parallel_lanes(2), wind=(0.01, -0.02))  # the plan does not know it
+    planner = _Recording()
+    policy = ReplanningPolicy(planner, plan=cubic_plan(env.scenario, 501), env=env, every=40,
+                              latency=0.26, predict=predict)  # 6 steps of 0.05 s
+    flown = rollout(policy, env, seed=0)
+    k = 40 + (6 if predict else 0)
+    sub = planner.scenarios[0]
+    assert policy.stats["replan_lookaheads"][0] == k - 40
+    assert sub.horizon == pytest.approx(10.0 - k * 0.05)
+    # Predicted by the environment's integrator under the tracker, without the wind: off
+    # by the wind's drift over 6 steps (1/2 |wind| (0.3 s)^2, about 1e-3), not by the
+    # 6 steps flown (about 2e-2 at this speed).
+    gap = np.abs(sub.starts - flown.positions[k]).max()
+    assert gap < 1.5e-3
+    assert np.abs(flown.positions[46] - flown.positions[40]).max() > 10 * max(gap, 1.5e-3)
 
 
 @pytest.mark.parametrize("latency, match", [(-0.1, "`latency` must be 'measured' or a finite"),

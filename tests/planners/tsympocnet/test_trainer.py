@@ -120,6 +120,8 @@ def test_init_params_of_another_size_rejected():
         train(prob4, TINY, tsympocnet_model, key=jax.random.PRNGKey(0), init_params=init)
 
 
+@pytest.mark.slow  # about 25 s (compiles the first-order and the main program)
+@pytest.mark.slow_ci  # the only check of the paper presets' warm-up phase
 def test_warmup_runs_and_seeds_boundary_velocities():
     s = make_scenario("four_agents")
     prob = ControlProblem.from_scenario(s)

@@ -157,9 +157,10 @@ def test_max_penalty_four_way_tie_gives_each_drone_a_quarter(share: float, match
         q4 = np.concatenate([np.concatenate([m @ pw for m in rot]),
                              np.concatenate([m @ pv for m in rot])])
         eps, l = 4e-4, 4e-4
-        dx4, dp4 = (np.asarray(a) for a in p4.hamiltonian_vector_field(
+        # jitted: one compilation each, not one per operation
+        dx4, dp4 = (np.asarray(a) for a in jax.jit(p4.hamiltonian_vector_field)(
             jnp.asarray(x4), jnp.asarray(q4), eps, l))
-        dx1, dp1 = (np.asarray(a) for a in p1.hamiltonian_vector_field(
+        dx1, dp1 = (np.asarray(a) for a in jax.jit(p1.hamiltonian_vector_field)(
             jnp.asarray(x1), jnp.asarray(q1), eps * share, l))
     want_p = np.concatenate([np.concatenate([m @ dp1[:2] for m in rot]),
                              np.concatenate([m @ dp1[2:] for m in rot])])
