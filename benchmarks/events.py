@@ -119,7 +119,7 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
     method = kind.split("-", 1)[1]
     planner, warm = make_replanner(method, plan, steps=args.replan_steps, params=params,
                                    n_intervals=args.replan_intervals,
-                                   time_limit=args.replan_time_limit)
+                                   time_limit=args.replan_time_limit, margin=args.replan_margin)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
                             latency="measured")
 
@@ -161,6 +161,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--action-noise", type=float, default=0.02)
     p.add_argument("--margin", type=float, default=0.005, help="margin of the first plans")
     p.add_argument("--every", type=int, default=20, help="steps between scheduled re-plans")
+    p.add_argument("--replan-margin", type=float, default=None,
+                   help="margin of the re-plans' constraints (default: the larger of the "
+                        "first plan's and REPLAN_MARGIN)")
     p.add_argument("--replan-steps", type=int, default=None,
                    help="TSympOCNet: Adam steps per re-plan (default REPLAN_STEPS)")
     p.add_argument("--replan-intervals", type=int, default=50, help="IPOPT: shooting intervals")
@@ -213,6 +216,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "python": sys.version.split()[0], "quick": args.quick,
                                       "episodes": episodes, "action_noise": args.action_noise,
                                       "every": args.every, "replan_steps": args.replan_steps,
+                                      "replan_margin": args.replan_margin,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

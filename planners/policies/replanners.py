@@ -5,20 +5,19 @@
 
 - ``"tsympocnet"``: :class:`planners.policies.network_replanner.TSympOCNetReplanner`,
   the plan's own network config cut to one stage of `steps` Adam steps (no L-BFGS, no
-  warm-up) at the plan's final l and `eps_scale` times its final eps, with the plan's
-  margin: one compiled program
+  warm-up) at the plan's final l and `eps_scale` times its final eps: one compiled program
   for every re-plan (:mod:`planners.policies.replan_program`). It warm-starts from
   network parameters: pass `params` (``PlanResult.params`` of
   :func:`planners.pipeline.plan_scenario`, or :func:`planners.plan.load_plan_params` of a
   ``plan.npz`` saved with them); without them the first re-plan starts from the
   untrained network.
 - ``"ipopt"``: :class:`planners.baselines.collocation.CollocationPlanner` (direct multiple
-  shooting, CasADi + IPOPT, extra ``ipopt``) with the plan's margin, warm-started
-  from the plan itself and then from each previous solution. About a second per
-  re-plan of 8 drones on this machine.
+  shooting, CasADi + IPOPT, extra ``ipopt``), warm-started from the plan itself and then
+  from each previous solution. About a second per re-plan of 8 drones on this machine.
 
-IPOPT's is made by :func:`planners.registry.make_planner`; :data:`REPLANNERS` lists the
-registry's methods that can re-plan.
+Both re-plan with the margin `margin` (default: the larger of the plan's and
+:data:`REPLAN_MARGIN`). IPOPT's is made by :func:`planners.registry.make_planner`;
+:data:`REPLANNERS` lists the registry's methods that can re-plan.
 """
 
 from __future__ import annotations
@@ -30,8 +29,8 @@ from planners.plan import Plan
 from planners.registry import PLANNERS, make_planner
 from tsymp_env.checks import check_choice, check_float, check_int
 
-__all__ = ["REPLANNERS", "REPLAN_EPS_SCALE", "REPLAN_LEARNING_RATE", "REPLAN_STEPS",
-           "REPLAN_TIMES", "make_replanner"]
+__all__ = ["REPLANNERS", "REPLAN_EPS_SCALE", "REPLAN_LEARNING_RATE", "REPLAN_MARGIN",
+           "REPLAN_STEPS", "REPLAN_TIMES", "make_replanner"]
 
 #: TSympOCNet re-plans (docs/policies.md): Adam steps, learning rate, time samples per
 #: step, and the penalty weight as a multiple of the plan's final one (a pop-up obstacle
@@ -40,18 +39,23 @@ REPLAN_STEPS = 100
 REPLAN_LEARNING_RATE = 1e-2
 REPLAN_TIMES = 100
 REPLAN_EPS_SCALE = 10.0
+#: The least margin of the re-plans' constraints (the plan's when larger): a re-plan flies
+#: off its checked path by noise and by the few steps before it takes over (on room_swap
+#: M = 8 with a pop-up obstacle: 17 of 20 episodes clear with the plan's 5 mm, 20 of 20
+#: with 1 cm; docs/policies.md).
+REPLAN_MARGIN = 0.01
 
 
-def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, **_: Any
-           ) -> tuple[Any, Any]:
+def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, margin: float,
+           **_: Any) -> tuple[Any, Any]:
     n_intervals = check_int("n_intervals", n_intervals, minimum=2)
-    planner = make_planner("ipopt", n_intervals=n_intervals, margin=plan.margin,
+    planner = make_planner("ipopt", n_intervals=n_intervals, margin=margin,
                            time_limit=time_limit)
     return planner, plan
 
 
 def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate: float,
-                eps_scale: float, n_times: int, **_: Any) -> tuple[Any, Any]:
+                eps_scale: float, n_times: int, margin: float, **_: Any) -> tuple[Any, Any]:
     from planners.policies.network_replanner import TSympOCNetReplanner
     from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import default_preset, preset
@@ -70,7 +74,7 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate
                           learning_rate=learning_rate, lr_decay=1.0, n_times=n_times)
     # One compiled program for every re-plan; no verification or flight per re-plan
     # (the re-planning policy checks the planned clearance and tracks each plan itself).
-    return TSympOCNetReplanner(plan.scenario, config, margin=plan.margin, seed=seed), params
+    return TSympOCNetReplanner(plan.scenario, config, margin=margin, seed=seed), params
 
 
 # How each registered method re-plans from a plan (the registry's names only).
@@ -82,7 +86,8 @@ REPLANNERS = tuple(name for name in PLANNERS if name in _SETUPS)
 def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_intervals: int = 50,
                    time_limit: float | None = 30.0, params: Any = None, seed: int = 0,
                    learning_rate: float = REPLAN_LEARNING_RATE, n_times: int = REPLAN_TIMES,
-                   eps_scale: float = REPLAN_EPS_SCALE) -> tuple[Any, Any]:
+                   eps_scale: float = REPLAN_EPS_SCALE,
+                   margin: float | None = None) -> tuple[Any, Any]:
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
@@ -97,11 +102,15 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
         learning_rate: TSympOCNet: Adam's rate per re-plan.
         n_times: TSympOCNet: time samples per Adam step.
         eps_scale: TSympOCNet: the re-plans' penalty weight over the plan's final one.
+        margin: Radius inflation of the re-plans' constraints (None: the larger of the
+            plan's margin and :data:`REPLAN_MARGIN`).
 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.
     """
     check_choice("kind", kind, REPLANNERS)
+    margin = (max(plan.margin, REPLAN_MARGIN) if margin is None
+              else check_float("margin", margin, minimum=0))
     return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
                          params=params, seed=seed, learning_rate=learning_rate,
-                         n_times=n_times, eps_scale=eps_scale)
+                         n_times=n_times, eps_scale=eps_scale, margin=margin)

@@ -344,10 +344,15 @@ def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
     plan = cubic_plan(parallel_lanes(2), 101, margin=0.004)
     plan = plan._replace(meta=plan.meta.replace(planner="tsympocnet", config={}, eps=2e-6,
                                                 l=5e-4))
-    from planners.policies.replanners import REPLAN_EPS_SCALE
+    from planners.policies.replanners import REPLAN_EPS_SCALE, REPLAN_MARGIN
 
     planner, warm = make_replanner("tsympocnet", plan, steps=40, params="PARAMS")
-    assert warm == "PARAMS" and planner.margin == 0.004
+    assert warm == "PARAMS" and planner.margin == REPLAN_MARGIN > 0.004  # the larger
+    assert make_replanner("tsympocnet", plan, margin=0.002)[0].margin == 0.002
+    wide = plan._replace(meta=plan.meta.replace(margin=0.02))
+    assert make_replanner("tsympocnet", wide)[0].margin == 0.02  # the plan's, when larger
+    with pytest.raises(ValueError, match="`margin` must be"):
+        make_replanner("tsympocnet", plan, margin=-0.01)
     c = planner.config
     assert (c.stages, c.adam_steps, c.lbfgs_steps, c.warmup) == (1, 40, 0, False)
     assert (c.eps0, c.l0) == (pytest.approx(2e-6 * REPLAN_EPS_SCALE), 5e-4)  # eps scaled up
