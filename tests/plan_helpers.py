@@ -26,6 +26,18 @@ class CubicPlanner:
         return cubic_plan(scenario, self.n_points), (warm_start or 0) + 1
 
 
+class RecordingCubic(CubicPlanner):
+    """The cubic planner, recording the scenarios it was asked to plan."""
+
+    def __init__(self):
+        super().__init__()
+        self.scenarios = []
+
+    def plan(self, scenario, warm_start=None):
+        self.scenarios.append(scenario)
+        return super().plan(scenario, warm_start)
+
+
 def parallel_lanes(n_agents: int = 2, *, drag: float = 0.0, horizon: float = 10.0,
                    max_acceleration: float = 1.0) -> Scenario:
     """Drones on parallel horizontal lanes, left to right: no interaction on the cubic."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from plan_helpers import CubicPlanner, cubic_plan, parallel_lanes
+from plan_helpers import RecordingCubic, cubic_plan, parallel_lanes
 
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, rollout
 from planners.policies.network_replanner import TSympOCNetReplanner
@@ -16,18 +16,6 @@ from tsymp_env.events import AddObstacle, Disable, SetGoal
 from tsymp_env.scenario import Circle
 
 pytestmark = pytest.mark.usefixtures("jax_compile_cache")
-
-
-class RecordingCubic(CubicPlanner):
-    """The cubic planner, recording the scenarios it was asked to plan."""
-
-    def __init__(self):
-        super().__init__()
-        self.scenarios = []
-
-    def plan(self, scenario, warm_start=None):
-        self.scenarios.append(scenario)
-        return super().plan(scenario, warm_start)
 
 
 def _env(*events, **options):

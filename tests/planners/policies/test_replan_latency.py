@@ -6,7 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from plan_helpers import CubicPlanner, cubic_plan, parallel_lanes
+from plan_helpers import CubicPlanner, RecordingCubic, cubic_plan, parallel_lanes
 
 from planners.evaluation.rollout import rollout
 from planners.plan import load_plan, load_plan_params, save_plan
@@ -230,22 +230,10 @@ def test_measured_latency_is_the_wall_clock_time_of_the_replan():
     assert len(policy.latency_log) == 2
 
 
-class _Recording(CubicPlanner):
-    """The cubic planner, keeping the scenario of every call."""
-
-    def __init__(self):
-        super().__init__()
-        self.scenarios = []
-
-    def plan(self, scenario, warm_start=None):
-        self.scenarios.append(scenario)
-        return super().plan(scenario, warm_start)
-
-
 @pytest.mark.parametrize("predict", [True, False])
 def test_a_replan_starts_from_the_state_where_it_will_take_over(predict):
     env = DroneSwarmEnv(parallel_lanes(2), wind=(0.01, -0.02))  # the plan does not know it
-    planner = _Recording()
+    planner = RecordingCubic()
     policy = ReplanningPolicy(planner, plan=cubic_plan(env.scenario, 501), env=env, every=40,
                               latency=0.26, predict=predict)  # 6 steps of 0.05 s
     flown = rollout(policy, env, seed=0)
