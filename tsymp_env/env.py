@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 from collections.abc import Mapping
@@ -76,8 +77,8 @@ def _compiled_draw(core: SwarmCore) -> Any:
     r = core.random_events
     if not r.any:
         return None
-    key = (json.dumps(core.scenario.to_dict(), sort_keys=True), r.dt, r.n_steps, r.obstacles,
-           r.goal_changes, r.failures, tuple(r.window), r.obstacle_radius, r.candidates)
+    settings = tuple(getattr(r, f.name) for f in dataclasses.fields(r) if f.name != "scenario")
+    key = (json.dumps(core.scenario.to_dict(), sort_keys=True), *settings)
     if key not in _DRAWS:
         _DRAWS[key] = jax.jit(core.draw_events)
     return _DRAWS[key]
