@@ -215,7 +215,8 @@ def _ladder(first: _Rung, scenario: Scenario, best: Callable[[], _Rung | None],
     wider = max(3.0 * base.margin, base.margin + 0.004)
     yield base._replace(name=f"margin {1e3 * wider:g} mm", margin=wider)
     base = best() or first
-    yield base._replace(name="steps x2", config=base.config.scaled(2.0))
+    # Twice the steps, every one of them run (an early stop would end where it did).
+    yield base._replace(name="steps x2", config=base.config.scaled(2.0).replace(stop_rtol=None))
     if options.ipopt:
         base = best() or first
         yield base._replace(name="IPOPT polish from the best plan", method="ipopt",

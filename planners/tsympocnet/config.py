@@ -97,6 +97,10 @@ class TSympOCNetConfig:
             IPOPT baseline's roundabout guess, :mod:`planners.guesses`; no warm-up) or
             "slots" (fitted to the prioritised slot guess,
             :func:`planners.guesses.slot_offsets`; no warm-up).
+        stop_rtol: None (published) runs every Adam step of every stage; a fraction in
+            (0, 1) ends an Adam stage early after a chunk that lowered the best evaluated
+            loss by less than this fraction of it while no constraint is violated at the
+            evaluation times (the next stage starts from the best parameters).
     """
 
     n_modules: int = 4
@@ -127,6 +131,7 @@ class TSympOCNetConfig:
     penalty_cutoff: float = 0.1
     neighbours: int | None = None
     initial_guess: str = "latent"
+    stop_rtol: float | None = None
 
     def __post_init__(self) -> None:
         _int(self, "n_modules")
@@ -157,6 +162,12 @@ class TSympOCNetConfig:
         if self.neighbours is not None:
             _int(self, "neighbours")
         check_choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
+        if self.stop_rtol is not None:
+            object.__setattr__(self, "stop_rtol", check_float(
+                "stop_rtol", self.stop_rtol, minimum=0, exclusive=True))
+            if self.stop_rtol >= 1:
+                raise ValueError(f"`stop_rtol` must be None or in (0, 1), got "
+                                 f"{self.stop_rtol!r}")
         if self.initial_guess != "latent" and self.warmup:
             raise ValueError(f"`warmup=True` cannot be combined with `initial_guess="
                              f"{self.initial_guess!r}` (the guess replaces the warm-up's "

@@ -54,13 +54,22 @@ class Model:
 
     Args:
         name: "tsympocnet" or "pinn".
-        init: key -> parameter pytree.
+        init: key -> parameter pytree. It is compiled as one program: drawn eagerly,
+            every array of another shape compiles its own random-number program (about
+            1 s each on a 2-core CPU; 4.7 s for the network at M = 8). On the CPU that
+            program is compiled without XLA's backend optimisations (1.7 s instead of
+            2.9 s), since it runs once.
         trajectory: (params, latent, t) -> (x, p, x', p'), each (N, n), for times t (N,).
     """
 
     name: str
     init: Callable[[jax.Array], Any]
     trajectory: Callable[[Any, LatentTrajectory, jax.Array], Trajectory]
+
+    def __post_init__(self) -> None:
+        options = ({"xla_backend_optimization_level": 0} if jax.default_backend() == "cpu"
+                   else None)
+        object.__setattr__(self, "init", jax.jit(self.init, compiler_options=options))
 
 
 def sample_times(key: jax.Array, n: int, horizon: float, dtype: Any = jnp.float32) -> jax.Array:

@@ -29,9 +29,11 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         n_modules=6, width=60, hidden=600, learning_rate=1e-3, eps0=1e-5, l0=1e-4,
         adam_steps=100_000, warmup=True),
     # Tuned on this machine (2 CPU cores) for room_swap M = 8 and 16; see docs/planner.md.
+    # A stage ends once a chunk of 250 steps lowers the best loss by less than 30% with
+    # no constraint violated (at most 3000 steps).
     "fast": _PUBLISHED_ROOM.replace(
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=0.1,
-        lbfgs_steps=0, chunk=500),
+        lbfgs_steps=0, chunk=250, stop_rtol=0.3),
     # The maze (default of `tsymp plan --scenario maze`): starts from grid routes fitted
     # by the network, then eps 1e-3 -> 6e-5 at l = 1e-3; see docs/planner.md.
     "fast-maze": _PUBLISHED_ROOM.replace(

@@ -2,7 +2,9 @@
 
 The run is a list of tasks (``ORIGINAL_CODE.md`` section 4): for each stage j a fresh
 Adam for ``adam_steps`` steps at (eps_j, l_j) (keeping the best-loss parameters,
-checked on a uniform time grid after every chunk of steps), then ``lbfgs_steps``
+checked on a uniform time grid after every chunk of steps; with ``stop_rtol`` the stage
+ends after a chunk that lowered the best loss by less than that fraction with no
+constraint violated), then ``lbfgs_steps``
 iterations of ``optax.lbfgs`` on the loss at uniform times starting from the best
 parameters. With ``warmup`` the first-order problem w' = u is solved first (same
 schedule, its own network); its boundary velocities u(0), u(T) seed the Newtonian
@@ -77,6 +79,7 @@ class TrainState(NamedTuple):
     loss: jax.Array
     h_min: jax.Array
     finite: jax.Array
+    stopped: jax.Array  # the task ended before its last step (``stop_rtol``)
 
 
 class TrainResult(NamedTuple):
@@ -87,7 +90,7 @@ class TrainResult(NamedTuple):
     problem: ControlProblem
     data: StageData
     history: list[dict[str, Any]]
-    iterations: int
+    iterations: int  # training steps run (an early stop runs fewer than the budget)
     runtime_s: float
     warmup_velocities: list[Any] | None
 
@@ -112,7 +115,6 @@ class Trainer:
         self.adam_chunk_len = min(config.chunk, steps)
         self.lbfgs_chunk_len = min(config.chunk, max(config.lbfgs_steps, 1))
         self.eval_times = uniform_times(config.n_times, problem.horizon, self.dtype)
-        self.step = jax.jit(self._adam_step)
         self.adam_chunk = jax.jit(self._adam_chunk)
         self.lbfgs_chunk = jax.jit(self._lbfgs_chunk)
         self.evaluate = jax.jit(self._evaluate)
@@ -125,18 +127,22 @@ class Trainer:
     def _evaluate(self, params: Any, data: StageData) -> tuple[jax.Array, jax.Array]:
         return self._loss(params, data, self.eval_times)
 
-    def _adam_step(self, state: TrainState, data: StageData,
-                   active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
+    def _adam_step(self, state: TrainState, data: StageData, active: jax.Array | bool = True,
+                   evaluate: jax.Array | bool = False
+                   ) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
         key, sub = jax.random.split(state.key)
         t = sample_times(sub, self.config.n_times, self.problem.horizon, self.dtype)
+        t = jnp.where(evaluate, self.eval_times, t)
         (loss, h_min), grads = jax.value_and_grad(self._loss, has_aux=True)(state.params, data, t)
         updates, opt_state = self.adam.update(grads, state.opt_state, state.params)
         params = optax.apply_updates(state.params, updates)
         ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
-        return _commit(state, ok, active, params, opt_state, key, loss, h_min), loss
+        return _commit(state, ok, active, params, opt_state, key, loss, h_min), (loss, h_min)
 
-    def _lbfgs_step(self, state: TrainState, data: StageData,
-                    active: jax.Array | bool = True) -> tuple[TrainState, jax.Array]:
+    def _lbfgs_step(self, state: TrainState, data: StageData, active: jax.Array | bool = True,
+                    evaluate: jax.Array | bool = False
+                    ) -> tuple[TrainState, tuple[jax.Array, jax.Array]]:
+        # L-BFGS works on the uniform times: its value is the evaluation's loss.
         def f(params: Any) -> jax.Array:
             return self._loss(params, data, self.eval_times)[0]
 
@@ -145,19 +151,28 @@ class Trainer:
                                                grad=grad, value_fn=f)
         params = optax.apply_updates(state.params, updates)
         ok = jnp.isfinite(value) & jnp.isfinite(optax.tree.norm(grad))
+        h_min = jax.lax.cond(evaluate, lambda: self._loss(state.params, data, self.eval_times)[1],
+                             lambda: state.h_min)
         return _commit(state, ok, active, params, opt_state, state.key, value,
-                       state.h_min), value
+                       state.h_min), (value, h_min)
 
     def _chunk(self, step_fn: Callable, length: int, state: TrainState, data: StageData,
                n_active: jax.Array) -> TrainState:
-        def body(st: TrainState, i: jax.Array) -> tuple[TrainState, jax.Array]:
-            active = i < n_active
-            st, loss = step_fn(st, data, active)
-            return st, jnp.where(active, loss, 0.0)
+        """`length` steps (the first `n_active` of them update), then the evaluation.
 
-        state, losses = jax.lax.scan(body, state, jnp.arange(length))
+        The evaluation at the uniform times is one more pass of the same step body,
+        inactive, so the compiled program holds the loss once (the evaluation's
+        gradient is not used): a separate evaluation doubled the loss in the program
+        and added about 2 s of compilation at M = 8 on 2 cores.
+        """
+        def body(st: TrainState, i: jax.Array) -> tuple[TrainState, tuple[jax.Array, ...]]:
+            active = i < jnp.minimum(n_active, length)
+            st, (loss, h_min) = step_fn(st, data, active, i == length)
+            return st, (jnp.where(active, loss, 0.0), loss, h_min)
+
+        state, (losses, raw, h_mins) = jax.lax.scan(body, state, jnp.arange(length + 1))
         count = jnp.maximum(jnp.minimum(n_active, length), 1)
-        eval_loss, h_min = self._evaluate(state.params, data)
+        eval_loss, h_min = raw[-1], h_mins[-1]
         better = (eval_loss < state.best_loss) & jnp.isfinite(eval_loss)
         best = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), state.params,
                                       state.best_params)
@@ -180,7 +195,8 @@ class Trainer:
         return TrainState(params=params, opt_state=opt.init(params), key=key,
                           step=jnp.zeros((), jnp.int32), best_params=params,
                           best_loss=jnp.asarray(jnp.inf, self.dtype), loss=z,
-                          h_min=jnp.asarray(jnp.inf, self.dtype), finite=jnp.asarray(True))
+                          h_min=jnp.asarray(jnp.inf, self.dtype), finite=jnp.asarray(True),
+                          stopped=jnp.asarray(False))
 
     def stage_data(self, problem: ControlProblem, eps: float, l: float) -> StageData:
         """Stage inputs for `problem`'s boundary (same shapes for every stage)."""
@@ -267,7 +283,8 @@ def _history_entry(task: TrainTask, state: TrainState, config: TSympOCNetConfig,
                    start: float) -> dict[str, Any]:
     eps, l = config.schedule()[task.stage]
     return {"phase": task.phase, "stage": task.stage, "kind": task.kind,
-            "step": int(state.step), "loss": float(state.loss),
+            "step": int(state.step), "stopped_early": bool(state.stopped),
+            "loss": float(state.loss),
             "best_loss": float(state.best_loss), "h_min": float(state.h_min),
             "eps": eps, "l": l, "time_s": time.perf_counter() - start}
 
@@ -282,6 +299,13 @@ def _check_finite(state: TrainState, task: TrainTask, config: TSympOCNetConfig) 
             f"float64, or check the initial parameters")
 
 
+def _stop_early(best_before: float, best_after: float, h_min: float, rtol: float) -> bool:
+    """The stopping rule of ``stop_rtol``: no constraint violated at the evaluation times,
+    and the last chunk lowered the best evaluated loss by less than `rtol` of it."""
+    return (h_min >= 0.0 and np.isfinite(best_before) and np.isfinite(best_after)
+            and best_before - best_after < rtol * best_before)
+
+
 def _task_result(state: TrainState) -> Any:
     """A finished task's parameters: the best evaluated ones if any was finite."""
     return state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
@@ -294,14 +318,19 @@ def _run_task(tr: Trainer, index: int, task: TrainTask, state: TrainState,
     data = task_data(tr, task, warm)
     chunk, chunk_len = ((tr.adam_chunk, tr.adam_chunk_len) if task.kind == "adam"
                         else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
-    while int(state.step) < task.steps:
-        before = int(state.step)
+    rtol = tr.config.stop_rtol if task.kind == "adam" else None
+    while int(state.step) < task.steps and not bool(state.stopped):
+        before, best_before = int(state.step), float(state.best_loss)
         state = chunk(state, data, jnp.asarray(min(chunk_len, task.steps - before), jnp.int32))
         _check_finite(state, task, tr.config)
+        if rtol is not None and int(state.step) < task.steps and _stop_early(
+                best_before, float(state.best_loss), float(state.h_min), rtol):
+            state = state._replace(stopped=jnp.asarray(True))
         ran = int(state.step) - before
         done += ran
         report = ChunkDone(index, task, state, _history_entry(task, state, tr.config, start),
-                           ran, done, int(state.step) >= task.steps, warm)
+                           ran, done, int(state.step) >= task.steps or bool(state.stopped),
+                           warm)
         for obs in observers:
             obs.on_chunk(report)
     return state, done
@@ -445,8 +474,14 @@ def train(problem: ControlProblem, config: TSympOCNetConfig,
     eps, l = config.schedule()[-1]
     data = main.stage_data(_task_problem(main, "main", config.stages - 1, warm), eps, l)
     return TrainResult(params=params, model=main.model, problem=problem, data=data,
-                       history=history.entries, iterations=sum(t.steps for t in tasks),
+                       history=history.entries, iterations=_steps_run(history.entries),
                        runtime_s=time.perf_counter() - start, warmup_velocities=warm)
+
+
+def _steps_run(history: Sequence[dict[str, Any]]) -> int:
+    """Steps the run made: each task's last step (less than its budget if it stopped early)."""
+    last = {(h["phase"], h["stage"], h["kind"]): h["step"] for h in history}
+    return int(sum(last.values()))
 
 
 def warmup_problem(problem: ControlProblem) -> ControlProblem:

@@ -25,7 +25,7 @@ def _free_scenario():
                     goals=[[0.5, -0.3]], start_velocities=[[0.05, 0.0]])
 
 
-def test_second_step_and_chunk_do_not_recompile():
+def test_chunk_does_not_recompile_and_evaluates_its_last_parameters():
     s = make_scenario("room_swap", n_agents=4)
     prob = ControlProblem.from_scenario(s)
     tr = Trainer(tsympocnet_model(prob, TINY), prob, TINY)
@@ -33,15 +33,66 @@ def test_second_step_and_chunk_do_not_recompile():
     d1 = tr.stage_data(prob, 1e-5, 1e-3)
     other = prob.with_boundary(prob.x0 + 0.01, prob.xT)  # a warm-up stage moves the boundary
     d2 = tr.stage_data(other, 2e-5, 5e-4)
-    state, _ = tr.step(state, d1)
-    state, _ = tr.step(state, d2)
-    state, _ = tr.step(state, d1)
-    assert tr.step._cache_size() == 1
     n = jnp.asarray(10, jnp.int32)
     state = tr.adam_chunk(state, d1, n)
+    # The chunk's evaluation pass (inside its scan) is the loss at the uniform times of
+    # the parameters after its steps; the first one is the best so far.
+    loss, h_min = tr.evaluate(state.params, d1)
+    np.testing.assert_allclose(float(state.best_loss), float(loss), rtol=1e-6)
+    np.testing.assert_allclose(float(state.h_min), float(h_min), rtol=1e-6)
+    for a, b in zip(jax.tree_util.tree_leaves(state.best_params),
+                    jax.tree_util.tree_leaves(state.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     state = tr.adam_chunk(state, d2, jnp.asarray(3, jnp.int32))
+    state = tr.adam_chunk(state, d1, jnp.asarray(3, jnp.int32))
     assert tr.adam_chunk._cache_size() == 1
-    assert int(state.step) == 3 + 10 + 3
+    assert int(state.step) == 10 + 3 + 3
+
+
+def test_stop_rtol_ends_a_stage_at_the_first_chunk_that_meets_the_rule(tmp_path):
+    """Every chunk before the stop lowered the best loss by at least rtol (or violated a
+    constraint); the stopping one did not; the next stage starts; a run interrupted
+    after the stop resumes to the same parameters."""
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    rtol = 0.5
+    cfg = TINY.replace(adam_steps=400, stop_rtol=rtol, learning_rate=1e-2)
+    full = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(5))
+    stopped_stages = set()
+    for stage in range(cfg.stages):
+        entries = [h for h in full.history if h["stage"] == stage]
+        best_before = [np.inf] + [h["best_loss"] for h in entries[:-1]]
+        meets = [h["h_min"] >= 0 and np.isfinite(b) and b - h["best_loss"] < rtol * b
+                 for h, b in zip(entries, best_before)]
+        flags = [h["stopped_early"] for h in entries]
+        if flags[-1]:
+            stopped_stages.add(stage)
+            assert meets[-1] and not any(meets[:-1]) and entries[-1]["step"] < cfg.adam_steps
+        else:
+            assert not any(meets[:-1]) and entries[-1]["step"] == cfg.adam_steps
+        assert not any(flags[:-1])
+    assert stopped_stages, "no stage stopped early: the rule was not exercised"
+    assert full.iterations == sum(max(h["step"] for h in full.history if h["stage"] == j)
+                                  for j in range(cfg.stages)) < cfg.stages * cfg.adam_steps
+
+    class Stop(Exception):
+        pass
+
+    first_stop = next(i for i, h in enumerate(full.history) if h["stopped_early"])
+
+    def interrupt(entry, calls=[]):  # noqa: B006 (counts this run's chunks)
+        calls.append(entry)
+        if len(calls) == first_stop + 2:  # one chunk after the first stop
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(5),
+              checkpoint_dir=str(tmp_path), callback=interrupt)
+    resumed = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(5),
+                    checkpoint_dir=str(tmp_path), resume=True)
+    for a, b in zip(jax.tree_util.tree_leaves(full.params),
+                    jax.tree_util.tree_leaves(resumed.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert [h["step"] for h in resumed.history] == [h["step"] for h in full.history]
 
 
 @pytest.mark.slow  # the L-BFGS program takes 20-50 s to compile on 2 shared cores
@@ -195,3 +246,13 @@ def test_observers_see_start_every_chunk_and_close_even_when_stopped():
     with pytest.raises(KeyboardInterrupt):
         run_tasks({"main": tr}, tasks, key=jax.random.PRNGKey(0), observers=[stopping])
     assert len(stopping.calls) == 4 and stopping.calls[-1] == ("close",)
+
+
+@pytest.mark.parametrize("bad, match", [(0.0, "stop_rtol.*> 0"), (-0.1, "stop_rtol.*> 0"),
+                                        (1.0, r"stop_rtol.*\(0, 1\), got 1.0"),
+                                        ("0.3", "stop_rtol"), (True, "stop_rtol")])
+def test_bad_stop_rtol_is_refused(bad, match):
+    with pytest.raises((TypeError, ValueError), match=match):
+        TINY.replace(stop_rtol=bad)
+    assert TINY.replace(stop_rtol=0.25).stop_rtol == 0.25
+    assert TSympOCNetConfig.from_dict(TINY.replace(stop_rtol=0.25).to_dict()).stop_rtol == 0.25
