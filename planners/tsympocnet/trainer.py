@@ -115,6 +115,7 @@ class Trainer:
         self.adam_chunk_len = min(config.chunk, steps)
         self.lbfgs_chunk_len = min(config.chunk, max(config.lbfgs_steps, 1))
         self.eval_times = uniform_times(config.n_times, problem.horizon, self.dtype)
+        self.step = jax.jit(self._adam_step)  # one Adam step alone (benchmarks/pair_profile.py)
         self.adam_chunk = jax.jit(self._adam_chunk)
         self.lbfgs_chunk = jax.jit(self._lbfgs_chunk)
         self.evaluate = jax.jit(self._evaluate)
