@@ -163,6 +163,11 @@ def plan_scenario(scenario: Scenario | str, *, method: str = "tsympocnet",
     if config is None and preset is None:
         preset = default_preset(scenario)
     cfg = resolve_config(config, preset)
+    if method == "pinn" and cfg.stop_rtol is not None:
+        # The PINN baseline runs its whole budget. Its plans graze between the evaluation
+        # times, so the early stop would cut it short of what its steps reach (room_swap
+        # M = 8, `fast`: stopped at 4000 of 6000 steps, cost 0.0902 against 0.0870).
+        cfg = cfg.replace(stop_rtol=None)
     problem = ControlProblem.from_scenario(scenario, margin=margin, **cfg.problem_options())
     with _precision(cfg):
         result = train(problem, cfg, METHODS[method], key=jax.random.PRNGKey(int(seed)),

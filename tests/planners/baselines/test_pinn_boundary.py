@@ -16,7 +16,7 @@ pytestmark = pytest.mark.usefixtures("jax_compile_cache")
 
 CFG = TSympOCNetConfig(pinn_width=16, pinn_depth=2, stages=1, adam_steps=300, lbfgs_steps=0,
                        n_times=32, latent_grid=101, chunk=100, learning_rate=1e-2,
-                       activation="tanh")
+                       activation="tanh", stop_rtol=0.9)  # the PINN runs every step anyway
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +46,10 @@ def test_plan_with_pinn_method(pinn_plan):
     res = pinn_plan
     assert res.plan.meta.planner == "pinn"
     assert res.plan.positions.shape == (51, 1, 2)
+    # The baseline trains its whole budget: no early stop, whatever the config asks.
+    assert res.plan.meta.config["stop_rtol"] is None
+    assert res.plan.meta.metrics["iterations"] == CFG.adam_steps
+    assert not any(h["stopped_early"] for h in res.history)
     goal = make_scenario("single_obstacle").goals
     assert res.plan.meta.metrics["terminal_error"] == pytest.approx(
         float(np.linalg.norm(res.plan.positions[-1] - goal, axis=-1).max()), rel=1e-6)
