@@ -19,6 +19,34 @@ TINY = TSympOCNetConfig(hidden=8, stages=2, adam_steps=40, lbfgs_steps=0, n_time
                         latent_grid=101, chunk=10, checkpoint_every=10, learning_rate=1e-3)
 
 
+def _resume_after(prob, cfg, key, tmp_path, stop_at):
+    """Trains with a checkpoint, interrupted after the chunk where `stop_at(entry, count)`
+    holds, then resumes from the checkpoint: the resumed run's result."""
+
+    class Stop(Exception):
+        pass
+
+    count = 0
+
+    def interrupt(entry):
+        nonlocal count
+        count += 1
+        if stop_at(entry, count):
+            raise Stop
+
+    with pytest.raises(Stop):
+        train(prob, cfg, tsympocnet_model, key=key, checkpoint_dir=str(tmp_path),
+              callback=interrupt)
+    assert (tmp_path / "checkpoint.npz").exists()
+    return train(prob, cfg, tsympocnet_model, key=key, checkpoint_dir=str(tmp_path),
+                 resume=True)
+
+
+def _assert_same_params(a, b):
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
 def _free_scenario():
     """One drone, no walls, no obstacles: no constraint at all, k = 0."""
     return Scenario(name="free", dim=2, horizon=10.0, radius=0.02, starts=[[-0.5, 0.2]],
@@ -74,24 +102,11 @@ def test_stop_rtol_ends_a_stage_at_the_first_chunk_that_meets_the_rule(tmp_path)
     assert full.iterations == sum(max(h["step"] for h in full.history if h["stage"] == j)
                                   for j in range(cfg.stages)) < cfg.stages * cfg.adam_steps
 
-    class Stop(Exception):
-        pass
-
     first_stop = next(i for i, h in enumerate(full.history) if h["stopped_early"])
-
-    def interrupt(entry, calls=[]):  # noqa: B006 (counts this run's chunks)
-        calls.append(entry)
-        if len(calls) == first_stop + 2:  # one chunk after the first stop
-            raise Stop
-
-    with pytest.raises(Stop):
-        train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(5),
-              checkpoint_dir=str(tmp_path), callback=interrupt)
-    resumed = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(5),
-                    checkpoint_dir=str(tmp_path), resume=True)
-    for a, b in zip(jax.tree_util.tree_leaves(full.params),
-                    jax.tree_util.tree_leaves(resumed.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # interrupted one chunk after the first stop
+    resumed = _resume_after(prob, cfg, jax.random.PRNGKey(5), tmp_path,
+                            lambda entry, count: count == first_stop + 2)
+    _assert_same_params(full.params, resumed.params)
     assert [h["step"] for h in resumed.history] == [h["step"] for h in full.history]
 
 
@@ -127,26 +142,9 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path):
     s = make_scenario("room_swap", n_agents=4)
     prob = ControlProblem.from_scenario(s)
     full = train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5))
-
-    class Stop(Exception):
-        pass
-
-    calls = []
-
-    def interrupt(entry):
-        calls.append(entry)
-        if len(calls) == 6:  # inside the second stage
-            raise Stop
-
-    with pytest.raises(Stop):
-        train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5),
-              checkpoint_dir=str(tmp_path), callback=interrupt)
-    assert (tmp_path / "checkpoint.npz").exists()
-    resumed = train(prob, TINY, tsympocnet_model, key=jax.random.PRNGKey(5),
-                    checkpoint_dir=str(tmp_path), resume=True)
-    for a, b in zip(jax.tree_util.tree_leaves(full.params),
-                    jax.tree_util.tree_leaves(resumed.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    resumed = _resume_after(prob, TINY, jax.random.PRNGKey(5), tmp_path,
+                            lambda entry, count: count == 6)  # inside the second stage
+    _assert_same_params(full.params, resumed.params)
     assert [h["loss"] for h in resumed.history] == [h["loss"] for h in full.history]
     # a checkpoint of another config is refused
     with pytest.raises(ValueError, match="another config"):
@@ -193,22 +191,9 @@ def test_resume_inside_lbfgs_polish_equals_uninterrupted(tmp_path):
     prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
     cfg = TINY.replace(stages=1, adam_steps=20, lbfgs_steps=20)
     full = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1))
-
-    class Stop(Exception):
-        pass
-
-    def interrupt(entry):
-        if entry["kind"] == "lbfgs" and entry["step"] == 10:
-            raise Stop
-
-    with pytest.raises(Stop):
-        train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
-              checkpoint_dir=str(tmp_path), callback=interrupt)
-    resumed = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(1),
-                    checkpoint_dir=str(tmp_path), resume=True)
-    for a, b in zip(jax.tree_util.tree_leaves(full.params),
-                    jax.tree_util.tree_leaves(resumed.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    resumed = _resume_after(prob, cfg, jax.random.PRNGKey(1), tmp_path,
+                            lambda entry, count: entry["kind"] == "lbfgs" and entry["step"] == 10)
+    _assert_same_params(full.params, resumed.params)
 
 
 class _Recorder:
