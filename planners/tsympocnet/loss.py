@@ -56,7 +56,7 @@ class Model:
         name: "tsympocnet" or "pinn".
         init: key -> parameter pytree. It is compiled as one program: drawn eagerly,
             every array of another shape compiles its own random-number program (about
-            1 s each on a 2-core CPU; 4.7 s for the network at M = 8). On the CPU that
+            1 s each on a 2-core CPU; 3.5-4.7 s for the network at M = 8). On the CPU that
             program is compiled without XLA's backend optimisations (1.7 s instead of
             2.9 s), since it runs once.
         trajectory: (params, latent, t) -> (x, p, x', p'), each (N, n), for times t (N,).

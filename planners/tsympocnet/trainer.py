@@ -163,8 +163,8 @@ class Trainer:
 
         The evaluation at the uniform times is one more pass of the same step body,
         inactive, so the compiled program holds the loss once (the evaluation's
-        gradient is not used): a separate evaluation doubled the loss in the program
-        and added about 2 s of compilation at M = 8 on 2 cores.
+        gradient is not used): a separate evaluation put a second copy of the loss in
+        the program (13% more HLO at M = 8, about 1 s more compilation on 2 cores).
         """
         def body(st: TrainState, i: jax.Array) -> tuple[TrainState, tuple[jax.Array, ...]]:
             active = i < jnp.minimum(n_active, length)
