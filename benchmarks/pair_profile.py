@@ -18,8 +18,12 @@ Usage:
     python benchmarks/pair_profile.py                  # M = 8 ... 256
     python benchmarks/pair_profile.py --device gpu --sizes 64,128,256
     python benchmarks/pair_profile.py --table          # print the stored table only
+    python benchmarks/pair_profile.py --plot docs/scale_loglog.png   # the log-log plot only
 
 Writes ``benchmarks/results/pair_profile.json`` (``pair_profile_quick.json`` with --quick).
+``--plot PNG`` draws, from that file and ``benchmarks/results/scale.json``, the time of one
+Adam step and the total runtime of a whole plan (TSympOCNet, room swap, seed 0, each size's
+newest row) against M on log-log axes, each with its fitted exponent.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RESULTS = os.path.join(ROOT, "benchmarks", "results")
+SCALE_JSON = os.path.join(RESULTS, "scale.json")
 SIZES = (8, 16, 32, 64, 128, 256)
 QUICK_SIZES = (8, 16, 32, 64)
 COLUMNS = ("loss_grad_all", "loss_grad_nb", "adam_all", "adam_nb", "search")
@@ -131,6 +136,60 @@ def fit_exponent(rows: list[dict[str, Any]], column: str, from_m: int) -> float 
     return float(np.polyfit(m, t, 1)[0])
 
 
+def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet",
+                 seed: int = 0) -> list[dict[str, Any]]:
+    """The room-swap rows of ``scale.json`` for `method` and `seed`: the newest per M, by M.
+
+    Rows without a plan (killed runs) are left out; each point keeps M, the runtime, the
+    training steps and the preset.
+    """
+    newest: dict[int, dict[str, Any]] = {}
+    for run in runs:  # scale.json appends, so a later row of the same M is newer
+        if (run.get("method") == method and run.get("seed") == seed
+                and str(run.get("scenario", "")).startswith("room_swap_")
+                and run.get("n_agents") and run.get("steps")):
+            newest[int(run["n_agents"])] = {
+                "n_agents": int(run["n_agents"]), "runtime_s": float(run["runtime_s"]),
+                "steps": int(run["steps"]), "preset": run.get("preset")}
+    return [newest[m] for m in sorted(newest)]
+
+
+def plot_loglog(result: dict[str, Any], points: list[dict[str, Any]], path: str) -> str:
+    """The log-log plot of the step time (`result`) and the total runtime (`points`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows, start = result["rows"], result["fit_from"]
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10.0, 4.0))
+    for column, label in (("adam_all", "all pairs"),
+                          ("adam_nb", f"k = {result['neighbours']} neighbours")):
+        m = [r["n_agents"] for r in rows]
+        exponent = fit_exponent(rows, column, start)
+        slope = "" if exponent is None else f", exponent {exponent:.2f} (M >= {start})"
+        left.loglog(m, [1e3 * r[column] for r in rows], "o-", label=label + slope)
+    left.set(xlabel="drones M", ylabel="one Adam step (ms)",
+             title=f"step time, {result['n_times']} time samples, {result['device']}")
+    totals = [{"n_agents": p["n_agents"], "runtime_s": p["runtime_s"]} for p in points]
+    exponent = fit_exponent(totals, "runtime_s", start)
+    slope = "" if exponent is None else f", exponent {exponent:.2f} (M >= {start})"
+    right.loglog([p["n_agents"] for p in points], [p["runtime_s"] for p in points], "o-",
+                 color="C2", label="TSympOCNet, default preset" + slope)
+    for p in points:
+        right.annotate(f"{p['preset']}\n{p['steps']} steps", (p["n_agents"], p["runtime_s"]),
+                       textcoords="offset points", xytext=(4, -18), fontsize=7)
+    right.set(xlabel="drones M", ylabel="whole plan (s)",
+              title="total runtime, room swap, seed 0 (scale.json)")
+    for ax in (left, right):
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
 def format_table(result: dict[str, Any]) -> str:
     """The markdown table of a stored result (times in ms)."""
     rows = result["rows"]
@@ -166,14 +225,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")
     parser.add_argument("--out", default=None, help="results JSON")
     parser.add_argument("--table", action="store_true", help="print the stored table only")
+    parser.add_argument("--plot", default=None, metavar="PNG",
+                        help="draw the log-log plot from the stored results only")
     args = parser.parse_args(argv)
     out = args.out or os.path.join(
         RESULTS, "pair_profile_quick.json" if args.quick else "pair_profile.json")
-    if args.table:
+    if args.table or args.plot:
         import json
 
         with open(out, encoding="utf-8") as f:
-            print(format_table(json.load(f)))
+            result = json.load(f)
+        print(format_table(result))
+        if args.plot:
+            with open(SCALE_JSON, encoding="utf-8") as f:
+                points = scale_points(json.load(f)["runs"])
+            print(f"wrote {plot_loglog(result, points, args.plot)}")
         return 0
     if args.neighbours < 1 or args.repeats < 1:
         raise SystemExit(f"--neighbours and --repeats must be >= 1, got {args.neighbours} "
