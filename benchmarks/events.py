@@ -12,8 +12,9 @@ For room_swap M = 8, M = 16 and the maze, three cases each, built from the first
 Each case is flown for seeded episodes with action noise 0.02 by PlanReplayPolicy,
 PlanTrackingPolicy, ReplanningPolicy with the TSympOCNet re-planner (one compiled
 program, warm-started from the first plan's network, ``latency="measured"``: the
-drones fly the previous plan until the re-plan is ready) and with IPOPT (warm-started,
-extra ``ipopt``), and a PPO model with ``--ppo DIR``. Columns: success rate,
+drones fly the previous plan until the re-plan is ready; ``--latency S`` fixes the
+latency at S seconds instead, so that a lever can be compared on any machine) and with
+IPOPT (warm-started, extra ``ipopt``), and a PPO model with ``--ppo DIR``. Columns: success rate,
 episodes with a collision, cost, terminal error, and the wall-clock latency of the
 re-plans (p50 / p95 / max) against the simulated time between re-plans. Prints a table
 and writes ``benchmarks/results/events.json``.
@@ -121,7 +122,7 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
                                    n_intervals=args.replan_intervals,
                                    time_limit=args.replan_time_limit, margin=args.replan_margin)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
-                            latency="measured")
+                            latency=args.latency)
 
 
 def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
@@ -134,8 +135,11 @@ def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
     log = getattr(policy, "latency_log", None)
     if log:
         lat = np.array([e["latency"] for e in log])
+        wall = np.array([e["seconds"] for e in log])  # differs from lat with --latency S
         row.update(replans=len(lat), latency_p50=float(np.percentile(lat, 50)),
                    latency_p95=float(np.percentile(lat, 95)), latency_max=float(lat.max()),
+                   seconds_p50=float(np.percentile(wall, 50)),
+                   seconds_p95=float(np.percentile(wall, 95)), seconds_max=float(wall.max()),
                    event_replans=int(sum(e["event"] for e in log)),
                    replan_budget_s=every * dt, replan_failures=sum(
                        e.get("policy_replan_failures", 0) for e in report["episodes"]))
@@ -148,6 +152,19 @@ def _fmt(row: dict[str, Any]) -> str:
     return (f"| {row['scenario']} | {row['case']} | {row['policy']} | {row['episodes']} | "
             f"{row['success_rate']:.2f} | {row['episodes_with_collision']} | {row['cost']:.4f} | "
             f"{row['terminal_error']:.2e} | {lat} |")
+
+
+def _latency(text: str) -> str | float:
+    """--latency: "measured" or seconds >= 0."""
+    if text == "measured":
+        return text
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not (value >= 0.0 and np.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be 'measured' or seconds >= 0, got {text!r}")
+    return value
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -168,6 +185,10 @@ def main(argv: list[str] | None = None) -> int:
                    help="TSympOCNet: Adam steps per re-plan (default REPLAN_STEPS)")
     p.add_argument("--replan-intervals", type=int, default=50, help="IPOPT: shooting intervals")
     p.add_argument("--replan-time-limit", type=float, default=30.0, help="IPOPT: seconds")
+    p.add_argument("--latency", type=_latency, default="measured",
+                   help="'measured' (default: the drones fly the previous plan for the "
+                        "re-plan's wall-clock time) or a fixed latency in seconds, which makes "
+                        "the flights independent of the machine's speed and load")
     p.add_argument("--ppo", default=None, help="an SB3 PPO run directory: adds a PPO row")
     p.add_argument("--plan-dir", default=os.path.join("runs", "events", "plans"))
     p.add_argument("--out", default=RESULTS)
@@ -216,6 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "python": sys.version.split()[0], "quick": args.quick,
                                       "episodes": episodes, "action_noise": args.action_noise,
                                       "every": args.every, "replan_steps": args.replan_steps,
+                                      "latency": args.latency,
                                       "replan_margin": args.replan_margin,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")

@@ -119,8 +119,9 @@ class ReplanningPolicy(_PolicyBase):
     ``replan_delays`` (steps flown on the previous plan), ``replan_lookaheads`` (D) and
     ``replan_clearances`` (the least planned clearance against the true radius and the
     world of the re-plan).
-    :attr:`latency_log` keeps every re-plan's (latency, budget) since :meth:`bind`, across
-    episodes.
+    :attr:`latency_log` keeps every re-plan's ``latency`` (the one flown), ``seconds``
+    (its wall-clock time, equal to the latency when measured), ``budget`` and ``event``
+    since :meth:`bind`, across episodes.
 
     Args:
         planner: Any object with ``plan(scenario, warm_start) -> (Plan, warm_start)``;
@@ -385,7 +386,8 @@ class ReplanningPolicy(_PolicyBase):
                             ("replan_steps", k), ("replan_delays", delay),
                             ("replan_lookaheads", ahead), ("replan_clearances", least)):
             self.stats[name].append(value)
-        self.latency_log.append({"latency": latency, "budget": budget, "event": event})
+        self.latency_log.append({"latency": latency, "seconds": seconds, "budget": budget,
+                                 "event": event})
         self.stats["replans"] += 1
         self.stats["event_replans"] += int(event)
         self.last_plan_step, self.warm_agents = k, agents

@@ -228,6 +228,24 @@ def test_measured_latency_is_the_wall_clock_time_of_the_replan():
     assert policy.stats["replan_delays"] == [max(a, int(np.ceil(v / 0.05 - 1e-9)))
                                             for a, v in zip(ahead, latencies)]
     assert len(policy.latency_log) == 2
+    assert [e["seconds"] for e in policy.latency_log] == latencies  # measured: the same
+
+
+def test_a_fixed_latency_is_flown_and_the_wall_clock_time_still_logged():
+    import time
+
+    class Slow(CubicPlanner):
+        def plan(self, scenario, warm_start=None):
+            time.sleep(0.12)
+            return super().plan(scenario, warm_start)
+
+    env = DroneSwarmEnv(parallel_lanes(2))
+    policy = ReplanningPolicy(Slow(), plan=cubic_plan(env.scenario, 501), env=env, every=80,
+                              latency=0.0)
+    rollout(policy, env, seed=0)
+    assert policy.stats["replan_latencies"] == [0.0, 0.0]
+    assert policy.stats["replan_delays"] == [0, 0]  # the 0.12 s of compute do not delay it
+    assert all(e["latency"] == 0.0 and e["seconds"] >= 0.12 for e in policy.latency_log)
 
 
 @pytest.mark.parametrize("predict", [True, False])
