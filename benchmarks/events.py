@@ -120,7 +120,8 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
     method = kind.split("-", 1)[1]
     planner, warm = make_replanner(method, plan, steps=args.replan_steps, params=params,
                                    n_intervals=args.replan_intervals,
-                                   time_limit=args.replan_time_limit, margin=args.replan_margin)
+                                   time_limit=args.replan_time_limit, margin=args.replan_margin,
+                                   latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
                             latency=args.latency)
 
@@ -141,6 +142,7 @@ def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
                    seconds_p50=float(np.percentile(wall, 50)),
                    seconds_p95=float(np.percentile(wall, 95)), seconds_max=float(wall.max()),
                    event_replans=int(sum(e["event"] for e in log)),
+                   steps_per_replan=getattr(getattr(policy, "planner", None), "steps", None),
                    replan_budget_s=every * dt, replan_failures=sum(
                        e.get("policy_replan_failures", 0) for e in report["episodes"]))
     return row
@@ -183,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
                         "first plan's and REPLAN_MARGIN)")
     p.add_argument("--replan-steps", type=int, default=None,
                    help="TSympOCNet: Adam steps per re-plan (default REPLAN_STEPS)")
+    p.add_argument("--replan-latency-budget", type=float, default=None, metavar="S",
+                   help="TSympOCNet: run as many of the --replan-steps as fit in S seconds "
+                        "(timed on this machine; default: all of them)")
     p.add_argument("--replan-intervals", type=int, default=50, help="IPOPT: shooting intervals")
     p.add_argument("--replan-time-limit", type=float, default=30.0, help="IPOPT: seconds")
     p.add_argument("--latency", type=_latency, default="measured",
@@ -238,6 +243,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "episodes": episodes, "action_noise": args.action_noise,
                                       "every": args.every, "replan_steps": args.replan_steps,
                                       "latency": args.latency,
+                                      "replan_latency_budget": args.replan_latency_budget,
                                       "replan_margin": args.replan_margin,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")

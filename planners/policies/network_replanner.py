@@ -86,6 +86,13 @@ class TSympOCNetReplanner:
             a failure waits for a compilation.
         knot_stride: The flown path is the clamped cubic spline through every this many
             of the `n_out` planned positions (and the last).
+        latency_budget: None: every re-plan runs ``config.adam_steps`` steps. Seconds:
+            each re-plan runs as many steps as fit in that wall-clock time, at least
+            `min_steps` and at most ``config.adam_steps``, from a timing of this machine
+            (:meth:`calibrate`, run by :meth:`prepare` or else before the first re-plan):
+            a larger swarm gets fewer, slower steps and keeps its latency. The count then
+            depends on the machine's speed and load when calibrated.
+        min_steps: The fewest steps of a re-plan under `latency_budget`.
 
     Raises:
         TypeError: If `config` is not a TSympOCNetConfig.
@@ -95,7 +102,8 @@ class TSympOCNetReplanner:
     def __init__(self, scenario: Scenario, config: TSympOCNetConfig, *, margin: float = 0.0,
                  seed: int = 0, n_out: int = 201,
                  extra_obstacles: tuple[int, int, int] = (2, 0, 0), prepare_failures: int = 1,
-                 knot_stride: int = 4):
+                 knot_stride: int = 4, latency_budget: float | None = None,
+                 min_steps: int = 10):
         if not isinstance(config, TSympOCNetConfig):
             raise TypeError(f"`config` must be a TSympOCNetConfig, got {type(config).__name__}")
         self.scenario, self.config = scenario, config
@@ -108,6 +116,15 @@ class TSympOCNetReplanner:
         extra = [check_int("extra_obstacles", n, minimum=0) for n in extra_obstacles]
         self.prepare_failures = check_int("prepare_failures", prepare_failures, minimum=0)
         self.knot_stride = check_int("knot_stride", knot_stride, minimum=1)
+        self.latency_budget = (None if latency_budget is None else
+                               check_float("latency_budget", latency_budget, minimum=0,
+                                           exclusive=True))
+        self.min_steps = check_int("min_steps", min_steps, minimum=1)
+        #: Steps per re-plan under the budget (None until :meth:`calibrate`), and the
+        #: timing it came from: seconds per Adam step and seconds of the rest of a call.
+        self.budget_steps: int | None = None
+        self.step_seconds: float | None = None
+        self.fixed_seconds: float | None = None
         g = scenario.geometry()
         self.capacity = ObstacleCapacity(g.circle_radii.shape[0] + extra[0],
                                          g.segment_half_widths.shape[0] + extra[1],
@@ -117,8 +134,39 @@ class TSympOCNetReplanner:
 
     @property
     def steps(self) -> int:
-        """Adam steps per re-plan."""
-        return self.config.adam_steps
+        """Adam steps per re-plan (under a latency budget, once calibrated: the budget's)."""
+        return self.config.adam_steps if self.budget_steps is None else self.budget_steps
+
+    def calibrate(self, scenario: Scenario, warm_start: Any = None) -> int:
+        """Times re-plans of `scenario` and sets :attr:`budget_steps` from `latency_budget`.
+
+        One call of all ``config.adam_steps`` steps and one of a quarter of them (after a
+        first, compiling call) give the seconds per step and the rest of a call; the
+        budget's steps are what fits in `latency_budget`, clipped to [`min_steps`,
+        ``config.adam_steps``]. The results are dropped and the call counter kept.
+
+        Raises:
+            ValueError: If the replanner has no `latency_budget`.
+        """
+        if self.latency_budget is None:
+            raise ValueError("calibrate needs a `latency_budget` (seconds), got None")
+        calls, most = self.calls, self.config.adam_steps
+        few = max(1, most // 4)
+        self._run(scenario, warm_start, most)  # compiles (once per drone count)
+        seconds = {}
+        for n in (most, few):
+            start = time.perf_counter()
+            self._run(scenario, warm_start, n)
+            seconds[n] = time.perf_counter() - start
+        per_step = (max(seconds[most] - seconds[few], 0.0) / (most - few) if most > few
+                    else seconds[most] / most)
+        per_step = max(per_step, 1e-9)
+        fixed = max(seconds[most] - per_step * most, 0.0)
+        fits = int(np.floor((self.latency_budget - fixed) / per_step + 1e-9))
+        self.step_seconds, self.fixed_seconds = per_step, fixed
+        self.budget_steps = int(np.clip(fits, min(self.min_steps, most), most))
+        self.calls = calls
+        return self.budget_steps
 
     def prepare(self, scenario: Scenario, warm_start: Any = None) -> None:
         """Compiles the re-plan programs ahead (all drones, and up to `prepare_failures` fewer).
@@ -136,6 +184,8 @@ class TSympOCNetReplanner:
             warm = warm_start if j == 0 else self.restrict_warm_start(warm_start, keep, m)
             self.plan(sub, warm)
         self.calls = calls
+        if self.latency_budget is not None:
+            self.calibrate(scenario, warm_start)
 
     def _precision(self) -> contextlib.AbstractContextManager[Any]:
         return (jax.enable_x64(True) if self.config.dtype == "float64"
@@ -196,6 +246,12 @@ class TSympOCNetReplanner:
             ValueError: If the horizon exceeds the network's clock, or `warm_start`
                 does not fit the scenario's drone count.
         """
+        if self.latency_budget is not None and self.budget_steps is None:
+            self.calibrate(scenario, warm_start)
+        return self._run(scenario, warm_start, self.steps)
+
+    def _run(self, scenario: Scenario, warm_start: Any, steps: int) -> tuple[Plan, Any]:
+        """:meth:`plan` with `steps` Adam steps."""
         if scenario.horizon > self.scenario.horizon + 1e-9:
             raise ValueError(f"the re-plan's horizon {scenario.horizon} exceeds the first "
                              f"plan's T = {self.scenario.horizon}")
@@ -212,7 +268,7 @@ class TSympOCNetReplanner:
             key = jax.random.fold_in(jax.random.PRNGKey(self.seed), self.calls)
             self.calls += 1
             out = program.run(params, program.inputs(scenario, self.capacity, self.config.eps0,
-                                                     self.config.l0, key))
+                                                     self.config.l0, key, steps))
             x, p = np.asarray(out.x, np.float64), np.asarray(out.p, np.float64)
             loss = float(out.loss)
         k = self.n_out
@@ -239,7 +295,7 @@ class TSympOCNetReplanner:
         meta = PlanMeta(scenario=scenario.to_dict(), planner="tsympocnet",
                         config=self.config.to_dict(), margin=self.margin,
                         eps=self.config.eps0, l=self.config.l0, seed=self.seed,
-                        metrics={"hamiltonian_residual": loss, "steps": self.config.adam_steps,
+                        metrics={"hamiltonian_residual": loss, "steps": steps,
                                  "converged": finite and np.isfinite(loss),
                                  "runtime_s": time.perf_counter() - start})
         if not finite:

@@ -74,6 +74,8 @@ class ReplanInputs(NamedTuple):
         l: Penalty width.
         geometry: Obstacles padded to the program's capacity, and the walls.
         key: PRNG key of the time samples.
+        steps: The Adam steps this re-plan runs (int32, 1 to the program's ``steps``): a
+            traced loop bound, so every budget up to the program's shares its compilation.
     """
 
     latent: LatentTrajectory
@@ -83,6 +85,7 @@ class ReplanInputs(NamedTuple):
     l: jax.Array
     geometry: Geometry
     key: jax.Array
+    steps: jax.Array
 
 
 class ReplanOutput(NamedTuple):
@@ -263,8 +266,7 @@ def _program(spec: ProgramSpec, params: Any, inputs: ReplanInputs) -> ReplanOutp
     adam = optax.adam(spec.learning_rate)
     dtype = jnp.dtype(spec.dtype)
 
-    def step(carry: tuple[Any, Any, jax.Array], _: Any) -> tuple[tuple[Any, Any, jax.Array],
-                                                                 jax.Array]:
+    def step(_: jax.Array, carry: tuple[Any, Any, jax.Array]) -> tuple[Any, Any, jax.Array]:
         p_, opt, key = carry
         key, sub = jax.random.split(key)
         s = sample_times(sub, spec.n_times, inputs.horizon, dtype)
@@ -275,10 +277,10 @@ def _program(spec: ProgramSpec, params: Any, inputs: ReplanInputs) -> ReplanOutp
         ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
         keep = lambda a, b: jax.tree_util.tree_map(  # noqa: E731
             lambda u, v: jnp.where(ok, u, v), a, b)
-        return (keep(new, p_), keep(opt_new, opt), key), loss
+        return keep(new, p_), keep(opt_new, opt), key
 
-    (params, _, _), _ = jax.lax.scan(step, (params, adam.init(params), inputs.key), None,
-                                     length=spec.steps)
+    steps = jnp.clip(inputs.steps, 1, spec.steps)
+    params, _, _ = jax.lax.fori_loop(0, steps, step, (params, adam.init(params), inputs.key))
     s = jnp.linspace(0.0, 1.0, spec.n_out, dtype=dtype) * inputs.horizon
     loss, h_min = _loss(spec, params, inputs, s, problem)
     x, p, _, _ = window_trajectory(params, inputs.latent, s, inputs.horizon, inputs.elapsed,
@@ -287,7 +289,7 @@ def _program(spec: ProgramSpec, params: Any, inputs: ReplanInputs) -> ReplanOutp
 
 
 class ReplanProgram:
-    """The compiled re-plan of one drone count: `steps` Adam steps, then the plan's samples.
+    """The compiled re-plan of one drone count: up to `steps` Adam steps, then the samples.
 
     Programs of equal static parts (:class:`ProgramSpec`) share one compiled program;
     :attr:`n_traces` counts the traces (compilations) that this program's runs caused.
@@ -297,7 +299,8 @@ class ReplanProgram:
             drone count are the program's; its horizon is the network's clock T).
         config: The network's config (activation, dtype, time samples, latent grid,
             boundary weight, penalty kind).
-        steps: Adam steps per re-plan (the small budget).
+        steps: The most Adam steps of a re-plan (the small budget); each run may ask for
+            fewer (``inputs(..., steps=n)``) without a new compilation.
         learning_rate: Adam's learning rate.
         margin: Radius inflation of the constraints.
         n_out: Uniform output times of each re-plan's plan (both ends included).
@@ -324,8 +327,16 @@ class ReplanProgram:
         self.n_traces = 0
 
     def inputs(self, scenario: Scenario, capacity: ObstacleCapacity, eps: float, l: float,
-               key: jax.Array) -> ReplanInputs:
-        """The traced inputs of re-planning `scenario` (its horizon is T_r)."""
+               key: jax.Array, steps: int | None = None) -> ReplanInputs:
+        """The traced inputs of re-planning `scenario` (its horizon is T_r).
+
+        `steps`: the Adam steps of this run, 1 to the program's (None: the program's).
+
+        Raises:
+            ValueError: If `steps` is outside 1 .. the program's steps.
+        """
+        steps = (self.spec.steps if steps is None
+                 else check_int("steps", steps, minimum=1, maximum=self.spec.steps))
         problem = ControlProblem.from_scenario(scenario, margin=self.margin,
                                                **self.config.problem_options())
         cast = lambda a: jnp.asarray(a, self.dtype)  # noqa: E731
@@ -334,7 +345,8 @@ class ReplanProgram:
         return ReplanInputs(latent=latent_by_steps(problem, self.config.latent_grid, self.dtype),
                             horizon=cast(scenario.horizon),
                             elapsed=cast(self.full_horizon - scenario.horizon),
-                            eps=cast(eps), l=cast(l), geometry=geometry, key=key)
+                            eps=cast(eps), l=cast(l), geometry=geometry, key=key,
+                            steps=jnp.asarray(steps, jnp.int32))
 
     def run(self, params: Any, inputs: ReplanInputs) -> ReplanOutput:
         """Runs the compiled re-plan (compiling it on the first call of a spec and shape)."""

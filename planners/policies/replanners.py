@@ -55,7 +55,8 @@ def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, margin: fl
 
 
 def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate: float,
-                eps_scale: float, n_times: int, margin: float, **_: Any) -> tuple[Any, Any]:
+                eps_scale: float, n_times: int, margin: float, latency_budget: float | None,
+                **_: Any) -> tuple[Any, Any]:
     from planners.policies.network_replanner import TSympOCNetReplanner
     from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import default_preset, preset
@@ -74,7 +75,8 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate
                           learning_rate=learning_rate, lr_decay=1.0, n_times=n_times)
     # One compiled program for every re-plan; no verification or flight per re-plan
     # (the re-planning policy checks the planned clearance and tracks each plan itself).
-    return TSympOCNetReplanner(plan.scenario, config, margin=margin, seed=seed), params
+    return TSympOCNetReplanner(plan.scenario, config, margin=margin, seed=seed,
+                               latency_budget=latency_budget), params
 
 
 # How each registered method re-plans from a plan (the registry's names only).
@@ -86,14 +88,15 @@ REPLANNERS = tuple(name for name in PLANNERS if name in _SETUPS)
 def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_intervals: int = 50,
                    time_limit: float | None = 30.0, params: Any = None, seed: int = 0,
                    learning_rate: float = REPLAN_LEARNING_RATE, n_times: int = REPLAN_TIMES,
-                   eps_scale: float = REPLAN_EPS_SCALE,
-                   margin: float | None = None) -> tuple[Any, Any]:
+                   eps_scale: float = REPLAN_EPS_SCALE, margin: float | None = None,
+                   latency_budget: float | None = None) -> tuple[Any, Any]:
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
         kind: One of :data:`REPLANNERS` ("tsympocnet" or "ipopt").
         plan: The first plan (its margin, config and final penalty are reused).
-        steps: TSympOCNet: Adam steps per re-plan (the small budget).
+        steps: TSympOCNet: Adam steps per re-plan (the small budget; with
+            `latency_budget`, the most).
         n_intervals: IPOPT: shooting intervals over the remaining horizon.
         time_limit: IPOPT: wall-clock limit per re-plan in seconds.
         params: TSympOCNet: network parameters of `plan` (the warm start; see
@@ -104,6 +107,9 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
         eps_scale: TSympOCNet: the re-plans' penalty weight over the plan's final one.
         margin: Radius inflation of the re-plans' constraints (None: the larger of the
             plan's margin and :data:`REPLAN_MARGIN`).
+        latency_budget: TSympOCNet: None, or seconds: each re-plan runs as many of the
+            `steps` as fit in that wall-clock time on this machine (at least 10; see
+            :class:`planners.policies.network_replanner.TSympOCNetReplanner`).
 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.
@@ -113,4 +119,5 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
               else check_float("margin", margin, minimum=0))
     return _SETUPS[kind](plan, steps=steps, n_intervals=n_intervals, time_limit=time_limit,
                          params=params, seed=seed, learning_rate=learning_rate,
-                         n_times=n_times, eps_scale=eps_scale, margin=margin)
+                         n_times=n_times, eps_scale=eps_scale, margin=margin,
+                         latency_budget=latency_budget)

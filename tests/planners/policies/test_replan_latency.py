@@ -123,6 +123,72 @@ def test_the_replan_program_compiles_once_for_every_remaining_horizon():
     assert planner.n_traces == 1  # five horizons, new goals, new obstacles: one program
 
 
+@pytest.mark.slow  # about 30 s (two compilations)
+def test_a_run_of_fewer_steps_equals_a_program_of_that_many_steps():
+    """The step count is a traced loop bound: 3 steps of the 5-step program are the
+    3-step program's result (to float32 rounding: two programs compile differently), and
+    5, 3 and 1 steps share one compilation."""
+    s = parallel_lanes(2)
+    sub = _sub(s, 2.5, obstacles=(Circle(center=[0.0, 0.1], radius=0.03),))
+    most, three = TSympOCNetReplanner(s, TINY), TSympOCNetReplanner(
+        s, TINY.replace(adam_steps=3, chunk=3))
+    params = most.initial_params(2)
+    got = {n: most._run(sub, params, n) for n in (3, 5, 1)}  # 3 first: the same PRNG key
+    want = three._run(sub, params, 3)
+    assert most.n_traces == 1 and three.n_traces == 1
+    assert got[3][0].meta.metric("steps") == 3
+    for a, b in zip(jax.tree_util.tree_leaves(got[3][1]), jax.tree_util.tree_leaves(want[1])):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    np.testing.assert_allclose(got[3][0].positions, want[0].positions, rtol=0, atol=1e-5)
+    moved = [np.abs(np.asarray(got[n][1].K) - np.asarray(params.K)).max() for n in (1, 3, 5)]
+    assert 0 < moved[0] < moved[1] < moved[2]  # more steps move the parameters further
+    with pytest.raises(ValueError, match="steps"):
+        most.program(2).inputs(sub, most.capacity, 1e-4, 1e-3, jax.random.PRNGKey(0), steps=6)
+
+
+class _Clock:
+    """A fake perf_counter that a fake re-plan advances by 50 ms + 4 ms per step."""
+
+    def __init__(self):
+        self.now, self.runs = 0.0, []
+
+    def __call__(self):
+        return self.now
+
+    def run(self, scenario, warm_start, steps):
+        self.now += 0.05 + 0.004 * steps
+        self.runs.append(steps)
+        return None, warm_start
+
+
+@pytest.mark.parametrize("budget, steps", [(0.35, 75), (0.01, 10), (10.0, 100)])
+def test_a_latency_budget_runs_the_steps_that_fit(monkeypatch, budget, steps):
+    import planners.policies.network_replanner as nr
+
+    s = parallel_lanes(2)
+    planner = TSympOCNetReplanner(s, TINY.replace(adam_steps=100, chunk=100),
+                                  latency_budget=budget)
+    clock = _Clock()
+    monkeypatch.setattr(nr.time, "perf_counter", clock)
+    monkeypatch.setattr(planner, "_run", clock.run)
+    planner.plan(s)  # calibrates first: a compiling run, then 100 and 25 steps timed
+    assert clock.runs == [100, 100, 25, steps]
+    assert planner.step_seconds == pytest.approx(0.004) and planner.fixed_seconds == (
+        pytest.approx(0.05))
+    assert planner.budget_steps == planner.steps == steps  # (0.35 - 0.05) / 0.004 = 75
+    planner.plan(s)
+    assert clock.runs[-1] == steps and len(clock.runs) == 5  # calibrated once
+    assert planner.calls == 0  # the fake runs do not count; calibration keeps the counter
+
+
+@pytest.mark.parametrize("budget", [0.0, -1.0, float("nan")])
+def test_a_bad_latency_budget_is_refused(budget):
+    with pytest.raises(ValueError, match="latency_budget"):
+        TSympOCNetReplanner(parallel_lanes(2), TINY, latency_budget=budget)
+    with pytest.raises(ValueError, match="calibrate needs a `latency_budget`"):
+        TSympOCNetReplanner(parallel_lanes(2), TINY).calibrate(parallel_lanes(2))
+
+
 @pytest.mark.slow
 def test_the_obstacle_capacity_grows_with_one_compilation():
     s = parallel_lanes(2)
