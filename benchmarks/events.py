@@ -44,7 +44,11 @@ import numpy as np
 
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.plan import Plan, load_plan, load_plan_params, save_plan
-from planners.policies.replanners import make_replanner
+from planners.policies.replanners import (
+    REPLAN_LATENCY_BUDGET,
+    make_replanner,
+    parse_latency_budget,
+)
 from planners.policies.replanning import ReplanningPolicy
 from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
@@ -185,9 +189,10 @@ def main(argv: list[str] | None = None) -> int:
                         "first plan's and REPLAN_MARGIN)")
     p.add_argument("--replan-steps", type=int, default=None,
                    help="TSympOCNet: Adam steps per re-plan (default REPLAN_STEPS)")
-    p.add_argument("--replan-latency-budget", type=float, default=None, metavar="S",
-                   help="TSympOCNet: run as many of the --replan-steps as fit in S seconds "
-                        "(timed on this machine; default: all of them)")
+    p.add_argument("--replan-latency-budget", type=parse_latency_budget,
+                   default=REPLAN_LATENCY_BUDGET, metavar="S|none",
+                   help="TSympOCNet: run as many of the --replan-steps as fit in S seconds, "
+                        f"timed on this machine (default {REPLAN_LATENCY_BUDGET}); none: all")
     p.add_argument("--replan-intervals", type=int, default=50, help="IPOPT: shooting intervals")
     p.add_argument("--replan-time-limit", type=float, default=30.0, help="IPOPT: seconds")
     p.add_argument("--latency", type=_latency, default="measured",

@@ -18,7 +18,12 @@ from planners.commands import require_gif_writer
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy, write_evaluation
 from planners.extras import require_extra
 from planners.plan import Plan, load_plan
-from planners.policies.replanners import REPLANNERS
+from planners.policies.replanners import (
+    REPLAN_LATENCY_BUDGET,
+    REPLAN_STEPS,
+    REPLANNERS,
+    parse_latency_budget,
+)
 from planners.registry import PLANNERS
 from tsymp_env.events import load_events
 from tsymp_env.scenario import Scenario
@@ -74,8 +79,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="replan: TSympOCNet with a small step budget, warm-started from "
                              "the network parameters plan.npz carries (else cold) or the "
                              "IPOPT baseline warm-started from the plan (default tsympocnet)")
-    parser.add_argument("--replan-steps", type=int, default=100,
-                        help="replan: TSympOCNet Adam steps per re-plan (default 100)")
+    parser.add_argument("--replan-steps", type=int, default=REPLAN_STEPS,
+                        help=f"replan: TSympOCNet Adam steps per re-plan, the most under "
+                             f"--replan-latency-budget (default {REPLAN_STEPS})")
+    parser.add_argument("--replan-latency-budget", type=parse_latency_budget,
+                        default=REPLAN_LATENCY_BUDGET, metavar="S|none",
+                        help=f"replan: TSympOCNet runs as many of its steps as fit in S "
+                             f"seconds, timed on this machine (default "
+                             f"{REPLAN_LATENCY_BUDGET}); none: all of them")
     parser.add_argument("--events", default=None, metavar="FILE.json",
                         help="a JSON list of events (obstacles appearing, goal changes, "
                              "failures) added to the scenario's own; the scoring uses the "
@@ -114,7 +125,8 @@ def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
 
     params = load_plan_params(args.plan) if args.replanner == "tsympocnet" else None
     planner, warm_start = make_replanner(args.replanner, plan, steps=args.replan_steps,
-                                         params=params)
+                                         params=params,
+                                         latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
                             error_threshold=args.error_threshold)
 

@@ -22,6 +22,8 @@ Both re-plan with the margin `margin` (default: the larger of the plan's and
 
 from __future__ import annotations
 
+import argparse
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -29,8 +31,9 @@ from planners.plan import Plan
 from planners.registry import PLANNERS, make_planner
 from tsymp_env.checks import check_choice, check_float, check_int
 
-__all__ = ["REPLANNERS", "REPLAN_EPS_SCALE", "REPLAN_LEARNING_RATE", "REPLAN_MARGIN",
-           "REPLAN_STEPS", "REPLAN_TIMES", "make_replanner"]
+__all__ = ["REPLANNERS", "REPLAN_EPS_SCALE", "REPLAN_LATENCY_BUDGET", "REPLAN_LEARNING_RATE",
+           "REPLAN_MARGIN", "REPLAN_STEPS", "REPLAN_TIMES", "make_replanner",
+           "parse_latency_budget"]
 
 #: TSympOCNet re-plans (docs/policies.md): Adam steps, learning rate, time samples per
 #: step, and the penalty weight as a multiple of the plan's final one (a pop-up obstacle
@@ -44,6 +47,27 @@ REPLAN_EPS_SCALE = 10.0
 #: M = 8 with a pop-up obstacle: 17 of 20 episodes clear with the plan's 5 mm, 20 of 20
 #: with 1 cm; docs/policies.md).
 REPLAN_MARGIN = 0.01
+#: Seconds of a TSympOCNet re-plan's Adam steps: each re-plan runs as many of its steps as
+#: fit (measured on room_swap: all 100 at M = 8, 44 to 54 at M = 16, where 100 steps took
+#: 0.6 to 1.3 s and lost most obstacle and failure episodes; docs/policies.md).
+REPLAN_LATENCY_BUDGET = 0.35
+
+
+def parse_latency_budget(text: str) -> float | None:
+    """A command line's latency budget: "none", or seconds > 0.
+
+    Raises:
+        argparse.ArgumentTypeError: Otherwise (the message names the value).
+    """
+    if text.strip().lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be 'none' or seconds > 0, got {text!r}")
+    return value
 
 
 def _ipopt(plan: Plan, *, n_intervals: int, time_limit: float | None, margin: float,
@@ -89,7 +113,7 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
                    time_limit: float | None = 30.0, params: Any = None, seed: int = 0,
                    learning_rate: float = REPLAN_LEARNING_RATE, n_times: int = REPLAN_TIMES,
                    eps_scale: float = REPLAN_EPS_SCALE, margin: float | None = None,
-                   latency_budget: float | None = None) -> tuple[Any, Any]:
+                   latency_budget: float | None = REPLAN_LATENCY_BUDGET) -> tuple[Any, Any]:
     """The planner and first warm start of a re-planning policy that starts from `plan`.
 
     Args:
@@ -107,9 +131,11 @@ def make_replanner(kind: str, plan: Plan, *, steps: int = REPLAN_STEPS, n_interv
         eps_scale: TSympOCNet: the re-plans' penalty weight over the plan's final one.
         margin: Radius inflation of the re-plans' constraints (None: the larger of the
             plan's margin and :data:`REPLAN_MARGIN`).
-        latency_budget: TSympOCNet: None, or seconds: each re-plan runs as many of the
-            `steps` as fit in that wall-clock time on this machine (at least 10; see
-            :class:`planners.policies.network_replanner.TSympOCNetReplanner`).
+        latency_budget: TSympOCNet: seconds (default :data:`REPLAN_LATENCY_BUDGET`): each
+            re-plan runs as many of the `steps` as fit in that wall-clock time on this
+            machine (at least 10; see
+            :class:`planners.policies.network_replanner.TSympOCNetReplanner`); None: all
+            `steps`, whatever they take (reproducible on any machine).
 
     Raises:
         ValueError: On an unknown `kind` or a bad budget.

@@ -344,10 +344,16 @@ def test_tsympocnet_replanner_uses_a_small_budget_at_the_final_penalty():
     plan = cubic_plan(parallel_lanes(2), 101, margin=0.004)
     plan = plan._replace(meta=plan.meta.replace(planner="tsympocnet", config={}, eps=2e-6,
                                                 l=5e-4))
-    from planners.policies.replanners import REPLAN_EPS_SCALE, REPLAN_MARGIN
+    from planners.policies.replanners import (
+        REPLAN_EPS_SCALE,
+        REPLAN_LATENCY_BUDGET,
+        REPLAN_MARGIN,
+    )
 
     planner, warm = make_replanner("tsympocnet", plan, steps=40, params="PARAMS")
     assert warm == "PARAMS" and planner.margin == REPLAN_MARGIN > 0.004  # the larger
+    assert planner.latency_budget == REPLAN_LATENCY_BUDGET and planner.budget_steps is None
+    assert make_replanner("tsympocnet", plan, latency_budget=None)[0].latency_budget is None
     assert make_replanner("tsympocnet", plan, margin=0.002)[0].margin == 0.002
     wide = plan._replace(meta=plan.meta.replace(margin=0.02))
     assert make_replanner("tsympocnet", wide)[0].margin == 0.02  # the plan's, when larger

@@ -181,6 +181,18 @@ def test_a_latency_budget_runs_the_steps_that_fit(monkeypatch, budget, steps):
     assert planner.calls == 0  # the fake runs do not count; calibration keeps the counter
 
 
+def test_the_command_line_latency_budget_is_none_or_positive_seconds():
+    import argparse
+
+    from planners.policies.replanners import parse_latency_budget
+
+    assert parse_latency_budget("none") is None and parse_latency_budget("None") is None
+    assert parse_latency_budget("0.25") == 0.25
+    for text in ("0", "-1", "nan", "inf", "fast"):
+        with pytest.raises(argparse.ArgumentTypeError, match=f"got '{text}'"):
+            parse_latency_budget(text)
+
+
 @pytest.mark.parametrize("budget", [0.0, -1.0, float("nan")])
 def test_a_bad_latency_budget_is_refused(budget):
     with pytest.raises(ValueError, match="latency_budget"):

@@ -115,7 +115,7 @@ def test_tsympocnet_replanning_end_to_end(lanes_plan):
     """Through the public API: make_replanner of the trained plan, ReplanningPolicy."""
     env = DroneSwarmEnv(LANES, action_noise=0.02, wind=[0.01, -0.005])
     planner, warm = make_replanner("tsympocnet", lanes_plan.plan, steps=30,
-                                   params=lanes_plan.params)
+                                   params=lanes_plan.params, latency_budget=None)
     policy = ReplanningPolicy(planner, plan=lanes_plan.plan, warm_start=warm, env=env,
                               every=100)
     flown = rollout(policy, env, seed=0)
