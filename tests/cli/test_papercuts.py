@@ -340,3 +340,12 @@ def test_rollout_gif_into_a_new_directory(tmp_path, capsys):
                  str(path)]) == 0
     assert path.read_bytes()[:6] in (b"GIF87a", b"GIF89a")
     assert f"wrote {path}" in capsys.readouterr().out
+
+
+def test_evaluate_refuses_a_bad_latency_budget(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["evaluate", "--plan", "p.npz", "--policy", "replan",
+              "--replan-latency-budget", "0"])
+    assert info.value.code == 2
+    assert ("--replan-latency-budget: must be 'none' or seconds > 0, got '0'"
+            in capsys.readouterr().err)
