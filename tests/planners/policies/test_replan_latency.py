@@ -286,16 +286,19 @@ def test_a_replan_flies_only_after_its_latency(latency, delay):
     assert first_switch == 40 + delay
 
 
+class _SlowCubic(CubicPlanner):
+    """The cubic planner, 0.12 s of wall-clock time per re-plan."""
+
+    def plan(self, scenario, warm_start=None):
+        import time
+
+        time.sleep(0.12)
+        return super().plan(scenario, warm_start)
+
+
 def test_measured_latency_is_the_wall_clock_time_of_the_replan():
-    import time
-
-    class Slow(CubicPlanner):
-        def plan(self, scenario, warm_start=None):
-            time.sleep(0.12)
-            return super().plan(scenario, warm_start)
-
     env = DroneSwarmEnv(parallel_lanes(2))
-    policy = ReplanningPolicy(Slow(), plan=cubic_plan(env.scenario, 501), env=env, every=80)
+    policy = ReplanningPolicy(_SlowCubic(), plan=cubic_plan(env.scenario, 501), env=env, every=80)
     rollout(policy, env, seed=0)
     latencies = policy.stats["replan_latencies"]
     assert len(latencies) == 2 and all(0.12 <= v < 2.0 for v in latencies)
@@ -310,15 +313,8 @@ def test_measured_latency_is_the_wall_clock_time_of_the_replan():
 
 
 def test_a_fixed_latency_is_flown_and_the_wall_clock_time_still_logged():
-    import time
-
-    class Slow(CubicPlanner):
-        def plan(self, scenario, warm_start=None):
-            time.sleep(0.12)
-            return super().plan(scenario, warm_start)
-
     env = DroneSwarmEnv(parallel_lanes(2))
-    policy = ReplanningPolicy(Slow(), plan=cubic_plan(env.scenario, 501), env=env, every=80,
+    policy = ReplanningPolicy(_SlowCubic(), plan=cubic_plan(env.scenario, 501), env=env, every=80,
                               latency=0.0)
     rollout(policy, env, seed=0)
     assert policy.stats["replan_latencies"] == [0.0, 0.0]
