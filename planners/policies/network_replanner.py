@@ -141,7 +141,8 @@ class TSympOCNetReplanner:
         """Times re-plans of `scenario` and sets :attr:`budget_steps` from `latency_budget`.
 
         One call of all ``config.adam_steps`` steps and one of a quarter of them (after a
-        first, compiling call) give the seconds per step and the rest of a call; the
+        first, compiling call where the program is new) give the seconds per step and the
+        rest of a call; the
         budget's steps are what fits in `latency_budget`, clipped to [`min_steps`,
         ``config.adam_steps``]. The results are dropped and the call counter kept.
 
@@ -152,7 +153,8 @@ class TSympOCNetReplanner:
             raise ValueError("calibrate needs a `latency_budget` (seconds), got None")
         calls, most = self.calls, self.config.adam_steps
         few = max(1, most // 4)
-        self._run(scenario, warm_start, most)  # compiles (once per drone count)
+        if (scenario.n_agents, self.capacity) not in self._programs:
+            self._run(scenario, warm_start, most)  # compiles, untimed
         seconds = {}
         for n in (most, few):
             start = time.perf_counter()
@@ -182,7 +184,7 @@ class TSympOCNetReplanner:
                 start_velocities=scenario.start_velocities[keep],
                 goal_velocities=scenario.goal_velocities[keep])
             warm = warm_start if j == 0 else self.restrict_warm_start(warm_start, keep, m)
-            self.plan(sub, warm)
+            self._run(sub, warm, self.config.adam_steps)
         self.calls = calls
         if self.latency_budget is not None:
             self.calibrate(scenario, warm_start)

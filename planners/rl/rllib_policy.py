@@ -51,7 +51,8 @@ class RLlibPolicy(SB3Policy):
         checkpoint = module_checkpoint(self.run_dir)
         if not os.path.isdir(checkpoint):
             raise FileNotFoundError(f"--model: no RLModule checkpoint at {checkpoint!r}")
-        self.module = RLModule.from_checkpoint(checkpoint)
+        # RLlib (pyarrow) reads a checkpoint by URI: a relative path has no scheme.
+        self.module = RLModule.from_checkpoint(os.path.abspath(checkpoint))
         self.module.eval()
         self._dist = self.module.get_inference_action_dist_cls()
         self._norm = None

@@ -159,7 +159,8 @@ def test_rllib_ppo_trains_saves_in_rllibs_format_and_records_the_run(ppo_run):
 
 
 @pytest.mark.slow
-def test_rllib_run_loads_as_a_policy_whose_actions_are_the_modules_means(ppo_run):
+def test_rllib_run_loads_as_a_policy_whose_actions_are_the_modules_means(ppo_run,
+                                                                         monkeypatch):
     import torch
 
     from planners.rl.policy import load_policy
@@ -176,6 +177,8 @@ def test_rllib_run_loads_as_a_policy_whose_actions_are_the_modules_means(ppo_run
     np.testing.assert_allclose(policy.predict(obs[0])[0], action[0], rtol=1e-6)
     with pytest.raises(ValueError, match=r"shape \(26,\) or \(batch, 26\)"):
         policy.predict(np.zeros(5, np.float32))
+    monkeypatch.chdir(os.path.dirname(out))  # a run named by a relative path loads too
+    np.testing.assert_array_equal(load_policy(os.path.basename(out)).predict(obs)[0], action)
 
 
 @pytest.mark.slow
