@@ -162,20 +162,20 @@ def plot_loglog(result: dict[str, Any], points: list[dict[str, Any]], path: str)
     import matplotlib.pyplot as plt
 
     rows, start = result["rows"], result["fit_from"]
+
+    def label(text: str, of: list[dict[str, Any]], column: str) -> str:
+        exponent = fit_exponent(of, column, start)
+        return text + ("" if exponent is None else f", exponent {exponent:.2f} (M >= {start})")
+
     fig, (left, right) = plt.subplots(1, 2, figsize=(10.0, 4.0))
-    for column, label in (("adam_all", "all pairs"),
-                          ("adam_nb", f"k = {result['neighbours']} neighbours")):
-        m = [r["n_agents"] for r in rows]
-        exponent = fit_exponent(rows, column, start)
-        slope = "" if exponent is None else f", exponent {exponent:.2f} (M >= {start})"
-        left.loglog(m, [1e3 * r[column] for r in rows], "o-", label=label + slope)
+    for column, text in (("adam_all", "all pairs"),
+                         ("adam_nb", f"k = {result['neighbours']} neighbours")):
+        left.loglog([r["n_agents"] for r in rows], [1e3 * r[column] for r in rows], "o-",
+                    label=label(text, rows, column))
     left.set(xlabel="drones M", ylabel="one Adam step (ms)",
              title=f"step time, {result['n_times']} time samples, {result['device']}")
-    totals = [{"n_agents": p["n_agents"], "runtime_s": p["runtime_s"]} for p in points]
-    exponent = fit_exponent(totals, "runtime_s", start)
-    slope = "" if exponent is None else f", exponent {exponent:.2f} (M >= {start})"
     right.loglog([p["n_agents"] for p in points], [p["runtime_s"] for p in points], "o-",
-                 color="C2", label="TSympOCNet, default preset" + slope)
+                 color="C2", label=label("TSympOCNet, default preset", points, "runtime_s"))
     for p in points:
         right.annotate(f"{p['preset']}\n{p['steps']} steps", (p["n_agents"], p["runtime_s"]),
                        textcoords="offset points", xytext=(4, -18), fontsize=7)
