@@ -39,6 +39,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="shared: one policy per drone (parameter sharing); central: one "
                              "agent for the joint observation and action (default shared)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--random-obstacles", type=int, default=0, metavar="N",
+                        help="pop-up obstacles drawn at every training reset (default 0)")
+    parser.add_argument("--random-goal-changes", type=int, default=0, metavar="N",
+                        help="goal changes drawn at every training reset (default 0)")
+    parser.add_argument("--random-failures", type=int, default=0, metavar="N",
+                        help="drone failures drawn at every training reset (default 0)")
     parser.add_argument("--n-copies", type=int, default=None, metavar="N",
                         help="swarm copies stepped together (default 16 for PPO, 8 for SAC)")
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
@@ -51,18 +57,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _config(args: argparse.Namespace):
+    """The `RLConfig` of the command line (defaults but for the options given)."""
+    from planners.rl.train import RLConfig
+
+    random = {"--random-obstacles": args.random_obstacles,
+              "--random-goal-changes": args.random_goal_changes,
+              "--random-failures": args.random_failures}
+    if args.resume and any(random.values()):
+        given = ", ".join(f"{k} {v}" for k, v in random.items() if v)
+        raise ValueError(f"--resume keeps the run's own training settings; got {given} "
+                         f"(train a new run with them instead)")
+    return RLConfig(n_copies=args.n_copies, random_obstacles=args.random_obstacles,
+                    random_goal_changes=args.random_goal_changes,
+                    random_failures=args.random_failures)
+
+
 def _run_rllib(args: argparse.Namespace) -> int:
     if args.mode != "shared" or args.resume:
         raise ValueError("--backend rllib trains mode shared from scratch; --mode central and "
                          "--resume are options of --backend sb3")
     require_extra("rllib", "ray", "torch", feature="--backend rllib")
     from planners.rl.rllib import train_rllib
-    from planners.rl.train import RLConfig
 
     scenario = scenario_from_args(args)
     out = args.out or f"runs/rl/{scenario.name}_{args.algo}_rllib"
     run_info = train_rllib(scenario, algo=args.algo, timesteps=args.timesteps, seed=args.seed,
-                           out_dir=out, config=RLConfig(n_copies=args.n_copies),
+                           out_dir=out, config=_config(args),
                            time_budget_s=args.time_budget,
                            num_env_runners=args.num_env_runners,
                            num_learners=args.num_learners, address=args.address,
@@ -85,10 +106,10 @@ def run(args: argparse.Namespace) -> int:
     # Checked before training: the curve (matplotlib) is drawn only once training ends.
     require_extra("rl", "stable_baselines3", "torch")
     require_extra("render", "matplotlib")
-    from planners.rl.train import RLConfig, train_rl
+    from planners.rl.train import train_rl
 
     scenario = scenario_from_args(args)
-    config = RLConfig(n_copies=args.n_copies)
+    config = _config(args)
     out = args.out or f"runs/rl/{scenario.name}_{args.algo}_{args.mode}"
     run_info = train_rl(scenario, algo=args.algo, timesteps=args.timesteps, mode=args.mode,
                         seed=args.seed, out_dir=out, resume=args.resume, config=config,

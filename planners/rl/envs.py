@@ -167,9 +167,21 @@ class SharedSwarmVecEnv(VecEnv):
             starts = starts + r * direction
         velocities = np.broadcast_to(s.start_velocities, starts.shape)
         self._state, out = self._reset_fn(jnp.asarray(starts, self._dtype),
-                                          jnp.asarray(velocities, self._dtype))
+                                          jnp.asarray(velocities, self._dtype), None,
+                                          self._draw_events())
         self._collisions[:] = 0
         return self._slots(out.obs)
+
+    def _draw_events(self) -> Any:
+        """Each copy's random events, drawn as ``DroneSwarmEnv`` draws them (after the
+        jitter, one key per copy from the generator); None without random events."""
+        draw = self.env._draw
+        if draw is None:
+            return None
+        fixed = self.env._fixed_events
+        drawn = [draw(jax.random.key(int(self._rng.integers(2**31))), fixed)
+                 for _ in range(self.n_copies)]
+        return jax.tree.map(lambda *rows: jnp.stack(rows), *drawn)
 
     def step_async(self, actions: np.ndarray) -> None:
         if self._state is None:

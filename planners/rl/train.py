@@ -50,7 +50,8 @@ ALGOS = ("ppo", "sac")
 MODES = ("shared", "central")
 #: The `RLConfig` fields that are environment settings (`tsymp_env.options.EnvOptions`).
 _ENV_KEYS = ("control_weight", "collision_penalty", "terminal_position_weight",
-             "terminal_velocity_weight", "action_noise", "start_jitter")
+             "terminal_velocity_weight", "action_noise", "start_jitter", "random_obstacles",
+             "random_goal_changes", "random_failures")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,6 +74,12 @@ class RLConfig:
         terminal_velocity_weight: ``DroneSwarmEnv`` weight of |v - v_g|^2 at the end.
         action_noise: Training disturbance (``DroneSwarmEnv`` argument), default 0.
         start_jitter: Training start perturbation (``DroneSwarmEnv`` argument).
+        random_obstacles: Pop-up circles drawn at every training reset (``DroneSwarmEnv``
+            argument), default 0; with the two below, an agent trained for a changing
+            world (seeded by the reset, like every other draw).
+        random_goal_changes: Goal changes drawn at every training reset, default 0.
+        random_failures: Drones disabled at random times at every training reset,
+            default 0.
         normalize: Normalise observations and returns with ``VecNormalize``.
         ppo_n_steps: PPO rollout length per slot.
         ppo_batch_size: PPO minibatch size.
@@ -94,6 +101,9 @@ class RLConfig:
     terminal_velocity_weight: float = 1.0
     action_noise: float = 0.0
     start_jitter: float = 0.0
+    random_obstacles: int = 0
+    random_goal_changes: int = 0
+    random_failures: int = 0
     normalize: bool = True
     ppo_n_steps: int = 256
     ppo_batch_size: int = 512

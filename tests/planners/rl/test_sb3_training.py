@@ -54,10 +54,13 @@ def test_horizon_terminal_ends_at_the_horizon_as_termination():
     assert info["collision_steps"] == 0
 
 
-@pytest.mark.parametrize("seed", [0, 7])
-def test_shared_vec_env_reproduces_the_pettingzoo_env_step_for_step(seed):
-    """One copy of the batched adapter, with jitter and noise, equals DroneSwarmEnv."""
+@pytest.mark.parametrize("seed, events", [(0, False), (7, False), (3, True)])
+def test_shared_vec_env_reproduces_the_pettingzoo_env_step_for_step(seed, events):
+    """One copy of the batched adapter, with jitter and noise (and random pop-up obstacles
+    and goal changes), equals DroneSwarmEnv."""
     kwargs = {"dt": 0.5, "start_jitter": 0.01, "action_noise": 0.05}
+    if events:
+        kwargs.update(random_obstacles=2, random_goal_changes=2, random_event_window=(0, 1))
     scenario = make_scenario("four_agents", max_acceleration=2.5)  # slot action = u / 2.5
     venv = SharedSwarmVecEnv(scenario, n_copies=1, **kwargs)
     env = DroneSwarmEnv(scenario, **kwargs)
@@ -215,10 +218,47 @@ def test_bad_training_arguments_raise(kwargs, error, match, tmp_path):
     ({"gamma": 1.5}, "gamma"), ({"n_copies": 0}, "n_copies"),
     ({"train_steps_per_horizon": 0}, "train_steps_per_horizon"),
     ({"terminal_position_weight": -1.0}, "terminal_position_weight"),
+    ({"random_failures": -1}, "random_failures"),
+    ({"random_obstacles": 1.5}, "random_obstacles"),
 ])
 def test_bad_rl_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RLConfig(**kwargs)
+
+
+def test_random_events_of_the_config_reach_the_training_environment():
+    """With a random goal change the training observations equal those without it until
+    the event window opens, and differ after it closes (same seed, hovering drones)."""
+    scenario = make_scenario("room_swap", n_agents=4)
+
+    def observations(config):
+        venv = SharedSwarmVecEnv(scenario, n_copies=2, **config.env_kwargs(scenario))
+        venv.seed(4)
+        out = [venv.reset()]
+        for _ in range(config.train_steps_per_horizon - 1):
+            out.append(venv.step(np.zeros((8, 2), np.float32))[0])
+        return np.array(out)
+
+    plain, popped = observations(RLConfig()), observations(RLConfig(random_goal_changes=1))
+    opens = int(np.ceil(0.25 * RLConfig().train_steps_per_horizon))  # the default window
+    np.testing.assert_array_equal(plain[:opens], popped[:opens])
+    assert not np.array_equal(plain[-1], popped[-1])
+
+
+def test_cli_train_rl_records_random_events_and_refuses_them_on_resume(tmp_path):
+    from planners.cli import main
+
+    out = str(tmp_path / "run")
+    assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
+                 "64", "--out", out, "--no-progress", "--n-copies", "1",
+                 "--random-goal-changes", "1", "--random-failures", "1"]) == 0
+    run = json.loads(open(os.path.join(out, "run.json")).read())
+    assert run["env_kwargs"]["random_goal_changes"] == 1
+    assert run["env_kwargs"]["random_failures"] == 1
+    assert run["env_kwargs"]["random_obstacles"] == 0
+    assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
+                 "64", "--out", out, "--no-progress", "--resume",
+                 "--random-obstacles", "2"]) == 2
 
 
 def test_load_policy_refuses_a_directory_without_a_run(tmp_path):
