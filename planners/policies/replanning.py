@@ -297,8 +297,14 @@ class ReplanningPolicy(_PolicyBase):
         """The least clearance of `positions` in the world of `sub` (true radius).
 
         The obstacles are padded (far away) to a few sizes, so that a pop-up obstacle or
-        a failed drone compiles no new check in the middle of an episode.
+        a failed drone compiles no new check in the middle of an episode; the time samples
+        are padded (the last one repeated, which leaves the minimum unchanged) to one
+        length, so that a re-plan over any remaining horizon compiles none either (each new
+        length compiled the check anew: 0.6 s inside a re-plan's latency).
         """
+        samples = 1 << (max(len(positions), self.n_steps + 1) - 1).bit_length()
+        positions = np.pad(positions, ((0, samples - len(positions)), (0, 0), (0, 0)),
+                           mode="edge")
         g = sub.geometry()
         counts = (g.circle_radii.shape[0], g.segment_half_widths.shape[0], g.box_lows.shape[0])
         capacity = ObstacleCapacity(*(_bucket(n, minimum=4 if kind == 0 else 0)

@@ -322,6 +322,23 @@ def test_a_fixed_latency_is_flown_and_the_wall_clock_time_still_logged():
     assert all(e["latency"] == 0.0 and e["seconds"] >= 0.12 for e in policy.latency_log)
 
 
+def test_the_plan_check_compiles_once_for_every_remaining_horizon():
+    """A re-plan's clearance check pads its time samples: paths over any remaining horizon
+    reuse one compilation (each new length compiled anew, 0.6 s inside a re-plan's
+    latency), and the padded check gives the unpadded minimum."""
+    from tsymp_env.metrics import _minima, clearance_minima
+
+    env = DroneSwarmEnv(parallel_lanes(2))
+    policy = ReplanningPolicy(CubicPlanner(), plan=cubic_plan(env.scenario, 501), env=env)
+    path = cubic_plan(env.scenario, 201).positions
+    policy._least_clearance(env.scenario, path)
+    compiled = _minima._cache_size()
+    starts = (1, 37, 120, 190)
+    got = [policy._least_clearance(env.scenario, path[k:]) for k in starts]
+    assert _minima._cache_size() == compiled
+    assert got == [clearance_minima(env.scenario, path[k:])["min_clearance"] for k in starts]
+
+
 @pytest.mark.parametrize("predict", [True, False])
 def test_a_replan_starts_from_the_state_where_it_will_take_over(predict):
     env = DroneSwarmEnv(parallel_lanes(2), wind=(0.01, -0.02))  # the plan does not know it
