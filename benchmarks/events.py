@@ -21,7 +21,11 @@ and writes ``benchmarks/results/events.json``.
 
 First plans: TSympOCNet (``plan_scenario``, the scenario's default preset, margin
 ``--margin``) with its network parameters, saved as ``<--plan-dir>/<scenario>/plan.npz``
-and read from there when present.
+and read from there when present. Every policy flies the first plan's checked positions:
+``--reference spline`` (default) takes its velocities and controls from the spline through
+them (``planners.policies.reference.spline_plan``), as every re-plan's are; ``plan``
+flies the network's own velocities and controls, which disagree with its positions where
+training stopped short (the maze's ``kinematic_error`` 0.049).
 
 Usage::
 
@@ -44,6 +48,7 @@ import numpy as np
 
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.plan import Plan, load_plan, load_plan_params, save_plan
+from planners.policies.reference import spline_plan
 from planners.policies.replanners import (
     REPLAN_LATENCY_BUDGET,
     make_replanner,
@@ -199,6 +204,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="'measured' (default: the drones fly the previous plan for the "
                         "re-plan's wall-clock time) or a fixed latency in seconds, which makes "
                         "the flights independent of the machine's speed and load")
+    p.add_argument("--reference", choices=("spline", "plan"), default="spline",
+                   help="what the policies fly of the first plan: the spline through its "
+                        "positions (default) or its own velocities and controls")
     p.add_argument("--ppo", default=None, help="an SB3 PPO run directory: adds a PPO row")
     p.add_argument("--plan-dir", default=os.path.join("runs", "events", "plans"))
     p.add_argument("--out", default=RESULTS)
@@ -218,6 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in names:
         scenario = SCENARIOS[name]()
         plan, params = first_plan(name, scenario, args)
+        if args.reference == "spline":
+            plan = spline_plan(plan)
         for case in cases:
             events = case_events(case, plan, scenario)
             config = EvaluationConfig(episodes=episodes, action_noise=args.action_noise,
@@ -250,6 +260,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "latency": args.latency,
                                       "replan_latency_budget": args.replan_latency_budget,
                                       "replan_margin": args.replan_margin,
+                                      "reference": args.reference,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

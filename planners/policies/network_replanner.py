@@ -22,9 +22,9 @@ from typing import Any
 
 import jax
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from planners.plan import Plan, PlanMeta
+from planners.policies.reference import path_spline
 from planners.policies.replan_program import ObstacleCapacity, ReplanProgram
 from planners.tsympocnet import network
 from planners.tsympocnet.config import TSympOCNetConfig
@@ -280,18 +280,11 @@ class TSympOCNetReplanner:
                                    p[:, m * d:].reshape(k, m, d)], axis=-1)
         finite = bool(np.all(np.isfinite(x)) and np.all(np.isfinite(p)))
         if finite:
-            # The checked path is what flies: a cubic spline through every `knot_stride`-th
-            # planned position, clamped to the boundary velocities, gives the positions,
-            # velocities and controls, so the tracker's reference is dynamically consistent
-            # even where a few Adam steps leave a residual between the network's x, its
-            # velocities and u = B^T p. Where the path leaves the start with another
-            # velocity than the drone's, the clamped spline turns it over one knot
-            # interval: a few environment steps, not a spike between two samples.
-            knots = np.unique(np.r_[np.arange(0, k, self.knot_stride), k - 1])
-            spline = CubicSpline(times[knots], positions[knots], axis=0, bc_type=(
-                (1, scenario.start_velocities), (1, scenario.goal_velocities)))
-            positions, velocities = spline(times), spline(times, 1)
-            controls = spline(times, 2) + scenario.drag * velocities * np.abs(velocities)
+            # The checked path is what flies (see `path_spline`): a few Adam steps leave a
+            # residual between the network's positions, its velocities and u = B^T p.
+            positions, velocities, controls = path_spline(
+                times, positions, scenario.start_velocities, scenario.goal_velocities,
+                scenario.drag, self.knot_stride)
         else:
             velocities, controls = x[:, m * d:].reshape(k, m, d), p[:, m * d:].reshape(k, m, d)
         meta = PlanMeta(scenario=scenario.to_dict(), planner="tsympocnet",

@@ -32,13 +32,14 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from scipy.interpolate import CubicHermiteSpline
+from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from planners.plan import Plan
 from tsymp_env.checks import check_choice, check_float, check_int
 from tsymp_env.scenario import Scenario
 
-__all__ = ["SAMPLINGS", "PlanReference", "check_plan_matches", "resample_plan"]
+__all__ = ["SAMPLINGS", "PlanReference", "check_plan_matches", "path_spline", "resample_plan",
+           "spline_plan"]
 
 SAMPLINGS = ("midpoint", "average", "start")
 
@@ -121,6 +122,41 @@ def resample_plan(plan: Plan, dt: float, n_steps: int, *, t0: float = 0.0,
         controls = _linear(times, u, grid[:-1])
     return PlanReference(times=t0 + dt * np.arange(n_steps + 1), positions=positions,
                          velocities=velocities, controls=controls)
+
+
+def path_spline(times: np.ndarray, positions: np.ndarray, start_velocities: np.ndarray,
+                goal_velocities: np.ndarray, drag: float,
+                knot_stride: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The dynamically consistent path through planned positions, on the plan's grid.
+
+    A cubic spline through every `knot_stride`-th position (and the last), clamped to the
+    boundary velocities, gives positions, velocities (its rate) and the controls that fly
+    it (u = w'' + k v|v|). A plan whose velocities are not the rate of its positions (a
+    network short of convergence: the plan's ``kinematic_error``) is tracked as two
+    references that disagree; this path is one, through the positions that were checked.
+    Where the positions leave the start with another velocity than the drone's, the
+    clamped spline turns it over one knot interval.
+
+    Returns:
+        (positions, velocities, controls), each of the shape of `positions` (K, M, dim).
+    """
+    k = len(times)
+    knots = np.unique(np.r_[np.arange(0, k, check_int("knot_stride", knot_stride, minimum=1)),
+                            k - 1])
+    spline = CubicSpline(times[knots], positions[knots], axis=0,
+                         bc_type=((1, start_velocities), (1, goal_velocities)))
+    velocities = spline(times, 1)
+    return spline(times), velocities, spline(times, 2) + drag * velocities * np.abs(velocities)
+
+
+def spline_plan(plan: Plan, knot_stride: int = 1) -> Plan:
+    """`plan` with its velocities and controls those of :func:`path_spline` through its
+    positions (costates and meta kept: its metrics and verdict are the original plan's)."""
+    s = plan.scenario
+    positions, velocities, controls = path_spline(
+        np.asarray(plan.times, np.float64), np.asarray(plan.positions, np.float64),
+        s.start_velocities, s.goal_velocities, s.drag, knot_stride)
+    return plan._replace(positions=positions, velocities=velocities, controls=controls)
 
 
 def _close(a: np.ndarray | float, b: np.ndarray | float, tol: float = 1e-9) -> bool:

@@ -12,7 +12,7 @@ from planners.evaluation.rollout import rollout
 from planners.guesses.closed_form import held_control_plan
 from planners.policies.lqr import riccati_gains, step_jacobians
 from planners.policies.observation import state_from_observation
-from planners.policies.reference import resample_plan
+from planners.policies.reference import resample_plan, spline_plan
 from planners.policies.replanning import ReplanningPolicy
 from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
@@ -66,6 +66,34 @@ def test_sampling_average_is_exact_for_velocities_without_drag():
     flown = _fly(PlanReplayPolicy(plan, env, feedforward="sampled"), env)
     exact = cubic_plan(scenario, 26)
     assert np.abs(flown.velocities - exact.velocities).max() < 1e-5
+
+
+def test_the_position_spline_of_a_consistent_plan_is_the_plan():
+    """A rest-to-rest cubic is its own clamped spline: velocities and controls (with drag)
+    come back to rounding, whatever the knot stride."""
+    plan = cubic_plan(parallel_lanes(3, drag=0.3), 501)
+    for stride in (1, 5):
+        again = spline_plan(plan, knot_stride=stride)
+        for name in ("positions", "velocities", "controls"):
+            np.testing.assert_allclose(getattr(again, name), getattr(plan, name), atol=1e-9)
+
+
+def test_tracking_the_position_spline_follows_the_checked_positions():
+    """Velocities that are not the rate of the positions (a network short of convergence)
+    pull the tracker off the checked path; the position spline restores the consistent
+    velocities and is tracked to the positions."""
+    env = lanes_env(3, drag=0.3, action_noise=0.0)
+    plan = cubic_plan(env.scenario, 1001)
+    wrong = plan._replace(velocities=plan.velocities * (1 + 0.3 * np.sin(plan.times))[:, None,
+                                                                                       None])
+    mended = spline_plan(wrong)
+    np.testing.assert_allclose(mended.velocities, plan.velocities, atol=1e-9)
+    error = {}
+    for name, p in (("wrong", wrong), ("mended", mended)):
+        flown = _fly(PlanTrackingPolicy(p, env), env)
+        planned = resample_plan(plan, env.dt, env.max_steps).positions
+        error[name] = np.abs(flown.positions - planned).max()
+    assert error["mended"] < 1e-4 < 1e-2 < error["wrong"], error
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
