@@ -31,7 +31,7 @@ Usage::
 
     python benchmarks/events.py                         # every scenario and case, 20 episodes
     python benchmarks/events.py --quick                 # room_swap M = 8, obstacle, 2 episodes
-    python benchmarks/events.py --ppo runs/ppo_events   # adds a PPO row (SB3 run directory)
+    python benchmarks/events.py --ppo runs/ppo_events   # PPO rows (SB3 runs, per scenario)
 """
 
 from __future__ import annotations
@@ -64,7 +64,10 @@ from tsymp_env.scenario import Circle, Scenario
 
 SCENARIOS = {"room_swap_8": lambda: make_scenario("room_swap", n_agents=8),
              "room_swap_16": lambda: make_scenario("room_swap", n_agents=16),
-             "maze": lambda: make_scenario("maze")}
+             "maze": lambda: make_scenario("maze"),
+             "room_swap_64": lambda: make_scenario("room_swap", n_agents=64)}
+#: What runs without --scenarios (room_swap_64 only on request: its first plan takes minutes).
+DEFAULT_SCENARIOS = ("room_swap_8", "room_swap_16", "maze")
 CASES = ("obstacle", "goals", "failure")
 POLICIES = ("replay", "track", "replan-tsympocnet", "replan-ipopt")
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "events.json")
@@ -117,15 +120,24 @@ def case_events(case: str, plan: Plan, scenario: Scenario) -> tuple[Any, ...]:
     return (Disable(time=T / 3, agent=busiest),)
 
 
+def _ppo_run(scenario: Scenario, run_dirs: list[str]) -> Any:
+    """The SB3 policy of the first of `run_dirs` trained on `scenario` (None: none was)."""
+    from planners.rl.policy import load_policy
+
+    for run_dir in run_dirs:
+        policy = load_policy(run_dir)
+        if policy.scenario.to_dict() == scenario.to_dict():
+            return policy
+    return None
+
+
 def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) -> Any:
     if kind == "replay":
         return PlanReplayPolicy(plan)
     if kind == "track":
         return PlanTrackingPolicy(plan)
     if kind == "ppo":
-        from planners.rl.policy import load_policy
-
-        return load_policy(args.ppo)
+        return _ppo_run(plan.scenario, args.ppo)
     method = kind.split("-", 1)[1]
     planner, warm = make_replanner(method, plan, steps=args.replan_steps, params=params,
                                    n_intervals=args.replan_intervals,
@@ -207,7 +219,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference", choices=("spline", "plan"), default="spline",
                    help="what the policies fly of the first plan: the spline through its "
                         "positions (default) or its own velocities and controls")
-    p.add_argument("--ppo", default=None, help="an SB3 PPO run directory: adds a PPO row")
+    p.add_argument("--ppo", nargs="+", default=None, metavar="DIR",
+                   help="SB3 PPO run directories: adds a PPO row to each scenario one of "
+                        "them was trained on")
     p.add_argument("--plan-dir", default=os.path.join("runs", "events", "plans"))
     p.add_argument("--out", default=RESULTS)
     args = p.parse_args(argv)
@@ -215,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
         from planners.policies.replanners import REPLAN_STEPS
 
         args.replan_steps = REPLAN_STEPS
-    names = args.scenarios or (["room_swap_8"] if args.quick else list(SCENARIOS))
+    names = args.scenarios or (["room_swap_8"] if args.quick else list(DEFAULT_SCENARIOS))
     cases = args.cases or (["obstacle"] if args.quick else list(CASES))
     kinds = list(args.policies or POLICIES) + (["ppo"] if args.ppo else [])
     episodes = 2 if args.quick else args.episodes
@@ -243,6 +257,10 @@ def main(argv: list[str] | None = None) -> int:
                         print(f"| {name} | {case} | {kind} | skipped: {err}")
                         continue
                 policy = make_policy(kind, plan, params, args)
+                if policy is None:
+                    print(f"| {name} | {case} | {kind} | skipped: no --ppo run trained on "
+                          f"{name}")
+                    continue
                 view = "gym" if kind == "ppo" else "parallel"
                 start = time.perf_counter()
                 report = evaluate_policy(policy, scenario, dataclasses.replace(config, view=view))
