@@ -48,7 +48,7 @@ REPLAN_EPS_SCALE = 10.0
 #: with 1 cm; docs/policies.md).
 REPLAN_MARGIN = 0.01
 #: Seconds of a TSympOCNet re-plan's Adam steps: each re-plan runs as many of its steps as
-#: fit (measured on room_swap: all 100 at M = 8, 44 to 54 at M = 16, where 100 steps took
+#: fit (measured on room_swap: all 100 at M = 8, 41 to 54 at M = 16, where 100 steps took
 #: 0.6 to 1.3 s and lost most obstacle and failure episodes; docs/policies.md).
 REPLAN_LATENCY_BUDGET = 0.35
 
