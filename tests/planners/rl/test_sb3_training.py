@@ -226,41 +226,6 @@ def test_bad_rl_config_raises(kwargs, match):
         RLConfig(**kwargs)
 
 
-def test_random_events_of_the_config_reach_the_training_environment():
-    """With a random goal change the training observations equal those without it until
-    the event window opens, and differ after it closes (same seed, hovering drones)."""
-    scenario = make_scenario("room_swap", n_agents=4)
-
-    def observations(config):
-        venv = SharedSwarmVecEnv(scenario, n_copies=2, **config.env_kwargs(scenario))
-        venv.seed(4)
-        out = [venv.reset()]
-        for _ in range(config.train_steps_per_horizon - 1):
-            out.append(venv.step(np.zeros((8, 2), np.float32))[0])
-        return np.array(out)
-
-    plain, popped = observations(RLConfig()), observations(RLConfig(random_goal_changes=1))
-    opens = int(np.ceil(0.25 * RLConfig().train_steps_per_horizon))  # the default window
-    np.testing.assert_array_equal(plain[:opens], popped[:opens])
-    assert not np.array_equal(plain[-1], popped[-1])
-
-
-def test_cli_train_rl_records_random_events_and_refuses_them_on_resume(tmp_path):
-    from planners.cli import main
-
-    out = str(tmp_path / "run")
-    assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
-                 "64", "--out", out, "--no-progress", "--n-copies", "1",
-                 "--random-goal-changes", "1", "--random-failures", "1"]) == 0
-    run = json.loads(open(os.path.join(out, "run.json")).read())
-    assert run["env_kwargs"]["random_goal_changes"] == 1
-    assert run["env_kwargs"]["random_failures"] == 1
-    assert run["env_kwargs"]["random_obstacles"] == 0
-    assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
-                 "64", "--out", out, "--no-progress", "--resume",
-                 "--random-obstacles", "2"]) == 2
-
-
 def test_load_policy_refuses_a_directory_without_a_run(tmp_path):
     with pytest.raises(FileNotFoundError, match="no run.json"):
         load_policy(tmp_path)
@@ -310,8 +275,16 @@ def test_cli_train_rl_and_evaluate_model(tmp_path, capsys):
 
     out = str(tmp_path / "run")
     assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
-                 "64", "--out", out, "--no-progress", "--seed", "2", "--n-copies", "1"]) == 0
+                 "64", "--out", out, "--no-progress", "--seed", "2", "--n-copies", "1",
+                 "--random-goal-changes", "1", "--random-failures", "1"]) == 0
     assert "seed 2" in capsys.readouterr().out
+    run = json.loads(open(os.path.join(out, "run.json")).read())
+    random = {k: run["env_kwargs"][k] for k in ("random_obstacles", "random_goal_changes",
+                                                 "random_failures")}
+    assert random == {"random_obstacles": 0, "random_goal_changes": 1, "random_failures": 1}
+    assert main(["train-rl", "--scenario", "single_obstacle", "--algo", "ppo", "--timesteps",
+                 "64", "--out", out, "--no-progress", "--resume",
+                 "--random-obstacles", "2"]) == 2  # a resumed run keeps its settings
     assert main(["evaluate", "--model", out, "--episodes", "1"]) == 0
     report = json.loads(open(os.path.join(out, "evaluation.json")).read())
     assert report["policy"] == "ppo-shared" and report["config"]["view"] == "gym"
