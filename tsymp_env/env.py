@@ -361,6 +361,13 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
         obs, _, _, _, infos = self._unpack(self._reset_arrays(), self._live)
         return obs, infos
 
+    def _episode_schedule(self, rng: np.random.Generator) -> Any:
+        """An episode's events: the fixed schedule, plus the random events drawn from a key
+        taken from `rng` (without random events `rng` is not used, so nothing changes)."""
+        if self._draw is None:
+            return self._fixed_events
+        return self._draw(jax.random.key(int(rng.integers(2**31))), self._fixed_events)
+
     def _reset_arrays(self) -> np.ndarray:
         """Resets the state (jitter from `self.np_random`); packed per-drone outputs."""
         s = self.scenario
@@ -373,10 +380,7 @@ class DroneSwarmEnv(ParallelEnv, EzPickle):
             r = jitter * self.np_random.uniform(size=(m, 1)) ** (1.0 / d)
             starts = starts + r * direction
         dtype = jnp.zeros(()).dtype  # float32, or float64 under jax x64
-        events = self._fixed_events
-        if self._draw is not None:  # drawn after the jitter: without them nothing changes
-            key = jax.random.key(int(self.np_random.integers(2**31)))
-            events = self._draw(key, events)
+        events = self._episode_schedule(self.np_random)  # after the jitter
         self._state, packed = self._reset_fn(self._params, jnp.asarray(starts, dtype),
                                              jnp.asarray(s.start_velocities, dtype), events)
         self._episode = EpisodeEvents(self._core.events, events, self._fixed_events, self.dt,

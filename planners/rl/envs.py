@@ -175,12 +175,9 @@ class SharedSwarmVecEnv(VecEnv):
     def _draw_events(self) -> Any:
         """Each copy's random events, drawn as ``DroneSwarmEnv`` draws them (after the
         jitter, one key per copy from the generator); None without random events."""
-        draw = self.env._draw
-        if draw is None:
+        if self.env._draw is None:
             return None
-        fixed = self.env._fixed_events
-        drawn = [draw(jax.random.key(int(self._rng.integers(2**31))), fixed)
-                 for _ in range(self.n_copies)]
+        drawn = [self.env._episode_schedule(self._rng) for _ in range(self.n_copies)]
         return jax.tree.map(lambda *rows: jnp.stack(rows), *drawn)
 
     def step_async(self, actions: np.ndarray) -> None:
