@@ -48,6 +48,7 @@ import numpy as np
 
 from planners.evaluation.rollout import EvaluationConfig, evaluate_policy
 from planners.plan import Plan, load_plan, load_plan_params, save_plan
+from planners.policies.detour import RouteDetour
 from planners.policies.reference import spline_plan
 from planners.policies.replanners import (
     REPLAN_LATENCY_BUDGET,
@@ -144,7 +145,8 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
                                    time_limit=args.replan_time_limit, margin=args.replan_margin,
                                    latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
-                            latency=args.latency)
+                            latency=args.latency,
+                            detour=RouteDetour() if args.detour else None)
 
 
 def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
@@ -165,7 +167,8 @@ def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
                    event_replans=int(sum(e["event"] for e in log)),
                    steps_per_replan=getattr(getattr(policy, "planner", None), "steps", None),
                    replan_budget_s=every * dt, replan_failures=sum(
-                       e.get("policy_replan_failures", 0) for e in report["episodes"]))
+                       e.get("policy_replan_failures", 0) for e in report["episodes"]),
+                   detours=sum(e.get("policy_detours", 0) for e in report["episodes"]))
     return row
 
 
@@ -219,6 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference", choices=("spline", "plan"), default="spline",
                    help="what the policies fly of the first plan: the spline through its "
                         "positions (default) or its own velocities and controls")
+    p.add_argument("--detour", action="store_true",
+                   help="re-planning policies fall back on grid-route detours for the drones "
+                        "an obstacle blocks (planners.policies.RouteDetour)")
     p.add_argument("--ppo", nargs="+", default=None, metavar="DIR",
                    help="SB3 PPO run directories: adds a PPO row to each scenario one of "
                         "them was trained on")
@@ -278,7 +284,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "latency": args.latency,
                                       "replan_latency_budget": args.replan_latency_budget,
                                       "replan_margin": args.replan_margin,
-                                      "reference": args.reference,
+                                      "reference": args.reference, "detour": args.detour,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

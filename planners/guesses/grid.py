@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from planners.guesses.timing import rest_to_rest
 from planners.problem import ControlProblem
@@ -118,9 +119,9 @@ def shortest_grid_paths(n_points: int, edges: tuple[np.ndarray, np.ndarray, np.n
 
 def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 0.01,
                 centre_weight: float = 2.0, avoid_weight: float = 20.0,
-                avoid_radius: float = 0.05, order: list[int] | None = None
-                ) -> list[np.ndarray]:
-    """A shortest grid path from every drone's start to its goal.
+                avoid_radius: float = 0.05, order: list[int] | None = None,
+                avoid: list[np.ndarray] = ()) -> list[np.ndarray]:
+    """A shortest grid path from every drone's start (or some drones') to its goal.
 
     Args:
         problem: A 2-D or 3-D control problem with a room (its radius, geometry, x0, xT).
@@ -131,15 +132,20 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
         avoid_weight: Extra cost per unit length of cells within `avoid_radius` of an
             earlier drone's route.
         avoid_radius: See `avoid_weight`.
-        order: The order in which the drones are routed (default 0, 1, ...).
+        order: The drones routed, in the order they are routed (default all, 0, 1, ...):
+            distinct drone indices, all of them or some (a re-plan's detour routes only
+            the drones whose path is blocked).
+        avoid: Polylines (k, dim) whose cells within `avoid_radius` cost as an earlier
+            route's do (the paths of drones that are not routed).
 
     Returns:
-        One polyline per drone, shape (k_i, dim), from its start to its goal.
+        One polyline per routed drone, shape (k_i, dim), from its start to its goal, in
+        the order of the drones' indices.
 
     Raises:
         ValueError: If the problem has no room, `cell` or `margin` is out of range,
-            `order` is not a permutation, or a drone's start or goal cannot be joined on
-            the grid (try a smaller `margin` or `cell`).
+            `order` repeats a drone or names one out of range, or a drone's start or goal
+            cannot be joined on the grid (try a smaller `margin` or `cell`).
     """
     if problem.geometry.room is None:
         raise ValueError(f"initial guess 'routes' needs a problem with a room (walls), "
@@ -147,8 +153,8 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
     if not (cell > 0 and margin >= 0):
         raise ValueError(f"`cell` must be > 0 and `margin` >= 0, got {cell!r}, {margin!r}")
     order = list(range(problem.n_agents)) if order is None else [int(i) for i in order]
-    if sorted(order) != list(range(problem.n_agents)):
-        raise ValueError(f"`order` must be a permutation of 0..{problem.n_agents - 1}, "
+    if len(set(order)) != len(order) or not all(0 <= i < problem.n_agents for i in order):
+        raise ValueError(f"`order` must list distinct drones of 0..{problem.n_agents - 1}, "
                          f"got {order!r}")
     room = np.asarray(problem.geometry.room, np.float64)
     lo, hi = room[:, 0] + problem.radius, room[:, 1] - problem.radius
@@ -160,6 +166,13 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
     cell_cost = 1.0 + centre_weight * np.exp(-np.maximum(clear, 0.0) / 0.02)
     routes: dict[int, np.ndarray] = {}
     near = np.zeros(len(pts))
+
+    def mark(route: np.ndarray) -> np.ndarray:  # the cells within avoid_radius of route[::2]
+        d, _ = cKDTree(route[::2]).query(pts, distance_upper_bound=avoid_radius)
+        return np.maximum(near, (d < avoid_radius).astype(np.float64))
+
+    for path in avoid:
+        near = mark(np.asarray(path, np.float64).reshape(-1, pts.shape[1]))
     starts = np.asarray(problem.positions(problem.x0))
     goals = np.asarray(problem.positions(problem.xT))
     for i in order:
@@ -176,9 +189,8 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
                              f"with margin {margin!r} and cell {cell!r}; lower them")
         route = np.concatenate([start[None], pts[path], goal[None]])
         routes[i] = route
-        d = np.min(np.linalg.norm(pts[:, None] - route[None, ::2], axis=-1), axis=1)
-        near = np.maximum(near, (d < avoid_radius).astype(np.float64))
-    return [routes[i] for i in range(problem.n_agents)]
+        near = mark(route)
+    return [routes[i] for i in sorted(routes)]
 
 
 def _resample_by_arc_length(route: np.ndarray, n: int) -> np.ndarray:

@@ -22,6 +22,7 @@ where a plan made for another problem is refused.
 """
 
 from planners.policies.base import Planner
+from planners.policies.detour import RouteDetour
 from planners.policies.observation import EnvSpec, env_spec, state_from_observation
 from planners.policies.replanners import REPLANNERS, make_replanner
 from planners.policies.replanning import ReplanningPolicy
@@ -29,4 +30,5 @@ from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
 
 __all__ = ["REPLANNERS", "EnvSpec", "PlanReplayPolicy", "PlanTrackingPolicy", "Planner",
-           "ReplanningPolicy", "env_spec", "make_replanner", "state_from_observation"]
+           "ReplanningPolicy", "RouteDetour", "env_spec", "make_replanner",
+           "state_from_observation"]

@@ -50,7 +50,7 @@ from tsymp_env.geometry import Geometry
 from tsymp_env.scenario import Scenario
 
 __all__ = ["ObstacleCapacity", "ProgramSpec", "ReplanInputs", "ReplanOutput", "ReplanProgram",
-           "latent_by_steps", "pad_geometry", "window_trajectory"]
+           "bucket_capacity", "latent_by_steps", "pad_geometry", "window_trajectory"]
 
 _FAR = 1.0e3  # padding obstacles sit this far outside the room: clearance ~1e3, no penalty
 
@@ -185,6 +185,19 @@ def _pad(rows: np.ndarray, count: int, fill: np.ndarray) -> np.ndarray:
     extra = count - rows.shape[0]
     return rows if extra <= 0 else np.concatenate([rows, np.broadcast_to(fill, (extra,
                                                                                 *fill.shape))])
+
+
+def bucket_capacity(geometry: Geometry) -> ObstacleCapacity:
+    """A capacity for `geometry` from a few sizes: of each kind of obstacle the next power
+    of two of its count (circles at least 4, room for pop-up obstacles and failed drones),
+    so that a checked geometry that gains an obstacle rarely needs a new compilation."""
+    def bucket(n: int, minimum: int) -> int:
+        return max(minimum, 1 << max(0, n - 1).bit_length()) if n or minimum else 0
+
+    g = geometry
+    return ObstacleCapacity(bucket(g.circle_radii.shape[0], 4),
+                            bucket(g.segment_half_widths.shape[0], 0),
+                            bucket(g.box_lows.shape[0], 0))
 
 
 def pad_geometry(geometry: Geometry, capacity: ObstacleCapacity, dim: int) -> Geometry:

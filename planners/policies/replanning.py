@@ -13,7 +13,7 @@ from planners.plan import Plan
 from planners.policies.base import Planner, _PolicyBase, _Tracker, make_tracker
 from planners.policies.observation import env_spec
 from planners.policies.reference import check_plan_matches
-from planners.policies.replan_program import ObstacleCapacity, pad_geometry
+from planners.policies.replan_program import ObstacleCapacity, bucket_capacity, pad_geometry
 from tsymp_env.checks import check_bool, check_int
 from tsymp_env.dynamics import rk4_step
 from tsymp_env.geometry import clearances_numpy
@@ -103,6 +103,13 @@ class ReplanningPolicy(_PolicyBase):
     it has switched, except on an event, which drops the pending re-plan (it was made
     for the world before the event) and starts a new one at once.
 
+    With a `detour` (:class:`planners.policies.RouteDetour`), a re-plan whose planned
+    clearance is below `min_plan_clearance` (0 when None) is set beside a detour: the
+    current plan's remaining path with the drones it now sends into an obstacle or a
+    wall rerouted on a grid. The clearer of the two goes on to the checks below (counted
+    in ``detours`` when it is the detour); the warm start stays the previous one, since
+    the planner's parameters are those of the route it could not leave.
+
     A re-plan that cannot be made (the state overlaps, the planner raises), that the
     planner reports as not converged (``plan.meta.metric("converged")`` False, as IPOPT
     does when a perturbed start violates the inflated constraints), or whose planned path
@@ -111,6 +118,7 @@ class ReplanningPolicy(_PolicyBase):
     current plan is kept.
 
     :attr:`stats` (per episode): ``replans``, ``replan_failures``, ``replan_rejected``,
+    ``detours``,
     ``replan_superseded`` (pending re-plans dropped by an event), ``replan_shortened``
     (predictions cut back because the predicted state overlapped),
     ``replan_seconds``, ``failures`` (messages), ``event_replans``, and per re-plan
@@ -141,6 +149,10 @@ class ReplanningPolicy(_PolicyBase):
         latency: "measured" or a fixed latency in seconds >= 0 (see above).
         predict: Plan from the state predicted at the step the re-plan takes over
             (see above); False plans from the state at the step it starts.
+        detour: A fallback with ``plan(scenario, times, positions, velocities) -> Plan |
+            None`` (the current plan's remaining path; and
+            optionally ``prepare(scenario)``, run at :meth:`bind`), e.g.
+            :class:`planners.policies.RouteDetour`; None (default): none.
         dt: As for `PlanTrackingPolicy` when no `env` is given.
         n_substeps: As for `PlanTrackingPolicy` when no `env` is given.
         sampling: How the plan is sampled on the step grid (`PlanTrackingPolicy`'s).
@@ -152,7 +164,8 @@ class ReplanningPolicy(_PolicyBase):
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
-                 predict: bool = True, dt: float | None = None, n_substeps: int = 1,
+                 predict: bool = True, detour: Any = None, dt: float | None = None,
+                 n_substeps: int = 1,
                  sampling: str = "midpoint",
                  **tracking: float):
         if not callable(getattr(planner, "plan", None)):
@@ -181,6 +194,10 @@ class ReplanningPolicy(_PolicyBase):
         self.min_plan_clearance = min_plan_clearance
         self.latency = latency if latency == "measured" else float(latency)
         self.predict = check_bool("predict", predict)
+        if detour is not None and not callable(getattr(detour, "plan", None)):
+            raise TypeError(f"`detour` must have a `plan(scenario, times, positions, "
+                            f"velocities)` method, got {type(detour).__name__}")
+        self.detour = detour
         self.weights = {**defaults, **{k: float(v) for k, v in tracking.items()}}
         self.initial_plan, self.initial_warm_start = plan, warm_start
         self._configure(base, env, dt, n_substeps, 0.0 if plan is None else plan.margin)
@@ -211,6 +228,8 @@ class ReplanningPolicy(_PolicyBase):
             plan, _ = self.planner.plan(self.scenario, self.initial_warm_start)
             self._timed = time.perf_counter() - start  # the first expected latency
             self._warm_up(plan)
+        if callable(getattr(self.detour, "prepare", None)):
+            self.detour.prepare(self.scenario)
         self.reset()
         return self
 
@@ -225,6 +244,7 @@ class ReplanningPolicy(_PolicyBase):
         self.version = 0
         self.last_plan_step: int | None = None if self._first is None else 0
         self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
+                                      "detours": 0,
                                       "replan_superseded": 0, "replan_shortened": 0,
                                       "replan_seconds": 0.0, "failures": [],
                                       "event_replans": 0, "replan_latencies": [],
@@ -306,10 +326,7 @@ class ReplanningPolicy(_PolicyBase):
         positions = np.pad(positions, ((0, samples - len(positions)), (0, 0), (0, 0)),
                            mode="edge")
         g = sub.geometry()
-        counts = (g.circle_radii.shape[0], g.segment_half_widths.shape[0], g.box_lows.shape[0])
-        capacity = ObstacleCapacity(*(_bucket(n, minimum=4 if kind == 0 else 0)
-                                      for kind, n in enumerate(counts)))
-        least = clearance_minima(sub, positions, pad_geometry(g, capacity, sub.dim))
+        least = clearance_minima(sub, positions, pad_geometry(g, bucket_capacity(g), sub.dim))
         return math.inf if least["min_clearance"] is None else float(least["min_clearance"])
 
     def _warm_up(self, plan: Plan) -> None:
@@ -362,17 +379,29 @@ class ReplanningPolicy(_PolicyBase):
             keep = np.searchsorted(self.warm_agents, agents)
             warm = restrict_warm_start(self.planner, warm, keep, len(self.warm_agents),
                                        self.scenario.dim)
+        warm_before = warm
         try:
             plan, warm = self.planner.plan(sub, warm)
-            if plan.meta.metric("converged") is False:
+            converged = plan.meta.metric("converged") is not False
+            least = (self._least_clearance(sub, np.asarray(plan.positions)) if converged
+                     else -math.inf)
+            j = int(np.clip(k_plan - self.tracker.k0, 0, self.tracker.reference.n_steps))
+            floor = 0.0 if self.min_plan_clearance is None else self.min_plan_clearance
+            if self.detour is not None and least < floor:
+                ref = self.tracker.reference
+                alt = self.detour.plan(sub, ref.times[j:] - ref.times[j], ref.positions[j:, live],
+                                       ref.velocities[j:, live])
+                alt_least = (-math.inf if alt is None
+                             else self._least_clearance(sub, np.asarray(alt.positions)))
+                if alt_least > least:
+                    plan, least, warm, converged = alt, alt_least, warm_before, True
+                    self.stats["detours"] += 1
+            if not converged:
                 self.stats["replan_rejected"] += 1
                 raise ValueError(f"re-plan rejected: the planner did not converge (status "
                                  f"{plan.meta.metric('status')!r})")
-            least = self._least_clearance(sub, np.asarray(plan.positions))
             if self.min_plan_clearance is not None:
                 if least < self.min_plan_clearance:
-                    j = int(np.clip(k_plan - self.tracker.k0, 0,
-                                    self.tracker.reference.n_steps))
                     now = self._least_clearance(sub, self.tracker.reference.positions[j:, live])
                     if least <= now:
                         self.stats["replan_rejected"] += 1
@@ -458,11 +487,6 @@ class ReplanningPolicy(_PolicyBase):
 
 
 _step = jax.jit(rk4_step, static_argnames=("n_substeps",))  # the environment's integrator
-
-
-def _bucket(n: int, minimum: int) -> int:
-    """The padded size of `n` obstacles of a kind: `minimum`, or the next power of two."""
-    return max(minimum, 1 << max(0, n - 1).bit_length()) if n or minimum else 0
 
 
 def _hold(scenario: Scenario, positions: np.ndarray) -> Plan:

@@ -125,3 +125,30 @@ def test_ipopt_grid_guess_goes_round_a_box_in_3d() -> None:
                                atol=1e-12)
     clear = np.asarray(static_clearances(w, scenario.geometry(), scenario.radius))
     assert clear.min() > 0
+
+
+def _two_drone_room() -> Scenario:
+    """Two drones crossing an open room, one behind the other."""
+    return Scenario(name="open_room", dim=2, horizon=10.0, radius=0.02,
+                    room=[[-0.5, 0.5], [-0.5, 0.5]],
+                    starts=[[-0.4, 0.0], [-0.4, 0.1]], goals=[[0.4, 0.0], [0.4, 0.1]])
+
+
+def test_grid_routes_of_some_drones_keep_away_from_the_paths_to_avoid() -> None:
+    problem = ControlProblem.from_scenario(_two_drone_room())
+    alone, both = grid_routes(problem, cell=0.02, order=[1]), grid_routes(problem, cell=0.02)
+    assert len(alone) == 1 and len(both) == 2  # only the drones routed, in index order
+    np.testing.assert_allclose(alone[0][[0, -1]], [[-0.4, 0.1], [0.4, 0.1]])
+    # drone 1's own straight lane, given as a path to avoid, pushes its route off it
+    lane = np.stack([np.linspace(-0.4, 0.4, 81), np.full(81, 0.1)], axis=-1)
+    (pushed,) = grid_routes(problem, cell=0.02, order=[1], avoid=[lane], avoid_radius=0.05)
+    assert np.max(np.abs(alone[0][:, 1] - 0.1)) < 1e-9  # the free route is the lane
+    middle = pushed[np.abs(pushed[:, 0]) < 0.2]
+    assert np.min(np.abs(middle[:, 1] - 0.1)) >= 0.05 - 1e-9  # off the lane by the radius
+
+
+def test_grid_routes_refuse_a_repeated_or_unknown_drone() -> None:
+    problem = ControlProblem.from_scenario(_two_drone_room())
+    for order in ([1, 1], [2]):
+        with pytest.raises(ValueError, match="distinct drones of 0..1"):
+            grid_routes(problem, cell=0.05, order=order)
