@@ -26,7 +26,6 @@ detour is a feasible path to the goals that the next scheduled re-plans may impr
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import jax
 import numpy as np
