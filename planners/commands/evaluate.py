@@ -87,6 +87,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help=f"replan: TSympOCNet runs as many of its steps as fit in S "
                              f"seconds, timed on this machine (default "
                              f"{REPLAN_LATENCY_BUDGET}); none: all of them")
+    parser.add_argument("--detour", action="store_true",
+                        help="replan: where a re-plan would collide, reroute the drones whose "
+                             "path an obstacle now blocks on a grid of the free space "
+                             "(planners.policies.RouteDetour; needs room walls)")
     parser.add_argument("--events", default=None, metavar="FILE.json",
                         help="a JSON list of events (obstacles appearing, goal changes, "
                              "failures) added to the scenario's own; the scoring uses the "
@@ -120,6 +124,7 @@ def _track(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
 
 def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
     from planners.plan import load_plan_params
+    from planners.policies.detour import RouteDetour
     from planners.policies.replanners import make_replanner
     from planners.policies.replanning import ReplanningPolicy
 
@@ -128,7 +133,8 @@ def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
                                          params=params,
                                          latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
-                            error_threshold=args.error_threshold)
+                            error_threshold=args.error_threshold,
+                            detour=RouteDetour() if args.detour else None)
 
 
 #: ``--policy`` name -> builder ``(args, plan, scenario) -> policy``.

@@ -103,3 +103,17 @@ def test_gif_of_a_rollout_with_events(tmp_path):
                  events, "--gif", str(gif)]) == 0
     frames = imageio.v2.mimread(gif)
     assert len(frames) > 2 and not np.array_equal(frames[0], frames[-1])
+
+
+def test_evaluate_replan_takes_a_detour_only_when_asked(tmp_path):
+    from planners.cli import build_parser
+    from planners.commands.evaluate import POLICY_BUILDERS
+    from planners.policies.detour import RouteDetour
+
+    plan = cubic_plan(lanes(), 401)
+    path = tmp_path / "plan.npz"
+    save_plan(plan, path)
+    base = ["evaluate", "--plan", str(path), "--policy", "replan"]
+    for extra, detour in (([], type(None)), (["--detour"], RouteDetour)):
+        args = build_parser().parse_args([*base, *extra])
+        assert isinstance(POLICY_BUILDERS["replan"](args, plan, lanes()).detour, detour)
