@@ -145,7 +145,7 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
                                    time_limit=args.replan_time_limit, margin=args.replan_margin,
                                    latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
-                            latency=args.latency,
+                            latency=args.latency, followups=args.followups,
                             detour=RouteDetour() if args.detour else None)
 
 
@@ -222,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reference", choices=("spline", "plan"), default="spline",
                    help="what the policies fly of the first plan: the spline through its "
                         "positions (default) or its own velocities and controls")
+    p.add_argument("--followups", type=int, default=0,
+                   help="re-plans started right after an event's re-plan flies (default 0)")
     p.add_argument("--detour", action="store_true",
                    help="re-planning policies fall back on grid-route detours for the drones "
                         "an obstacle blocks (planners.policies.RouteDetour)")
@@ -285,6 +287,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "replan_latency_budget": args.replan_latency_budget,
                                       "replan_margin": args.replan_margin,
                                       "reference": args.reference, "detour": args.detour,
+                                      "followups": args.followups,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

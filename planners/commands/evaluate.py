@@ -87,6 +87,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help=f"replan: TSympOCNet runs as many of its steps as fit in S "
                              f"seconds, timed on this machine (default "
                              f"{REPLAN_LATENCY_BUDGET}); none: all of them")
+    parser.add_argument("--followups", type=int, default=0, metavar="N",
+                        help="replan: N more re-plans right after an event's re-plan flies, "
+                             "each refining the last (default 0)")
     parser.add_argument("--detour", action="store_true",
                         help="replan: where a re-plan would collide, reroute the drones whose "
                              "path an obstacle now blocks on a grid of the free space "
@@ -133,7 +136,7 @@ def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
                                          params=params,
                                          latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm_start, every=args.every,
-                            error_threshold=args.error_threshold,
+                            error_threshold=args.error_threshold, followups=args.followups,
                             detour=RouteDetour() if args.detour else None)
 
 

@@ -141,6 +141,10 @@ class ReplanningPolicy(_PolicyBase):
         scenario: The scenario to plan for when there is neither `plan` nor `env`.
         warm_start: Warm start for the first re-plan (e.g. the first plan's parameters).
         every: Re-plan every this many steps (>= 1).
+        followups: Re-plans started right after an event's re-plan takes over, each from
+            the one before (0, the default: the next re-plan waits for the schedule). A
+            warm-started re-plan with a small budget leaves the path near its start; the
+            follow-ups move it further before the drones reach what the event changed.
         error_threshold: Also re-plan when the position error exceeds this (None: off).
         min_remaining_steps: No re-plan with fewer steps left than this.
         min_plan_clearance: Reject a re-plan whose least planned clearance (against the
@@ -162,6 +166,7 @@ class ReplanningPolicy(_PolicyBase):
 
     def __init__(self, planner: Planner, *, plan: Plan | None = None, env: Any = None,
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
+                 followups: int = 0,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
                  predict: bool = True, detour: Any = None, dt: float | None = None,
@@ -172,6 +177,7 @@ class ReplanningPolicy(_PolicyBase):
             raise TypeError(f"`planner` must have a `plan(scenario, warm_start)` method, got "
                             f"{type(planner).__name__}")
         every = check_int("every", every, minimum=1)
+        self.followups = check_int("followups", followups, minimum=0)
         if error_threshold is not None and not error_threshold > 0:
             raise ValueError(f"`error_threshold` must be > 0 or None, got {error_threshold!r}")
         min_remaining_steps = check_int("min_remaining_steps", min_remaining_steps, minimum=1)
@@ -242,6 +248,7 @@ class ReplanningPolicy(_PolicyBase):
         self.live = np.ones(m, bool)  # the drones the current plan flies
         self.pending: _Pending | None = None
         self.version = 0
+        self._followups_left = 0  # follow-up re-plans still to start after an event's
         self.last_plan_step: int | None = None if self._first is None else 0
         self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
                                       "detours": 0,
@@ -465,7 +472,8 @@ class ReplanningPolicy(_PolicyBase):
         if event and self.pending is not None:  # made for the world before the event
             self.pending = None
             self.stats["replan_superseded"] += 1
-        due = event or k - self.last_plan_step >= self.every
+        due = (event or k - self.last_plan_step >= self.every
+               or (self.pending is None and self._followups_left > 0))
         if (not due and self.error_threshold is not None
                 and k > self.last_plan_step):
             due = self.tracker.position_error(positions, k) > self.error_threshold
@@ -479,6 +487,10 @@ class ReplanningPolicy(_PolicyBase):
                 w = np.where(np.isnan(positions), self.tracker.reference.positions[j], positions)
                 v = np.where(np.isnan(velocities), self.tracker.reference.velocities[j],
                              velocities)
+            if event:
+                self._followups_left = self.followups
+            elif self._followups_left:
+                self._followups_left -= 1
             self._replan(world, w, v, k, event)
             self._switch(k)
         u = self.tracker.control(positions, velocities, k)

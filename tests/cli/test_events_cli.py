@@ -105,7 +105,7 @@ def test_gif_of_a_rollout_with_events(tmp_path):
     assert len(frames) > 2 and not np.array_equal(frames[0], frames[-1])
 
 
-def test_evaluate_replan_takes_a_detour_only_when_asked(tmp_path):
+def test_evaluate_replan_takes_a_detour_and_follow_ups_only_when_asked(tmp_path):
     from planners.cli import build_parser
     from planners.commands.evaluate import POLICY_BUILDERS
     from planners.policies.detour import RouteDetour
@@ -114,6 +114,8 @@ def test_evaluate_replan_takes_a_detour_only_when_asked(tmp_path):
     path = tmp_path / "plan.npz"
     save_plan(plan, path)
     base = ["evaluate", "--plan", str(path), "--policy", "replan"]
-    for extra, detour in (([], type(None)), (["--detour"], RouteDetour)):
+    for extra, detour, followups in (([], type(None), 0),
+                                     (["--detour", "--followups", "2"], RouteDetour, 2)):
         args = build_parser().parse_args([*base, *extra])
-        assert isinstance(POLICY_BUILDERS["replan"](args, plan, lanes()).detour, detour)
+        policy = POLICY_BUILDERS["replan"](args, plan, lanes())
+        assert isinstance(policy.detour, detour) and policy.followups == followups

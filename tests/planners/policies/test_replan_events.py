@@ -90,3 +90,18 @@ def test_replanning_avoids_an_obstacle_that_replay_hits():
     assert obstacle_clearance(replay.positions).min() < -0.02  # replay flies through it
     assert obstacle_clearance(flown.positions).min() > 0.0  # the re-planned flight goes round
     np.testing.assert_allclose(flown.positions[-1], scenario.goals, atol=5e-3)
+
+
+def test_follow_up_replans_start_as_soon_as_the_event_replan_flies():
+    event = SetGoal(time=5.0, agent=1, goal=[0.3, 0.1])
+    for followups, latency, steps in ((0, 0.0, [100]), (2, 0.0, [100, 101, 102]),
+                                      (1, 0.12, [100, 103])):  # 0.12 s: flies 3 steps later
+        env = _env(event)
+        planner = RecordingCubic()
+        policy = ReplanningPolicy(planner, plan=cubic_plan(env.scenario, 501), env=env,
+                                  every=1000, latency=latency, followups=followups)
+        rollout(policy, env, seed=0)
+        assert policy.stats["replan_steps"] == steps
+        assert policy.stats["event_replans"] == 1
+    with pytest.raises(ValueError, match="followups"):
+        ReplanningPolicy(planner, scenario=env.scenario, followups=-1)
