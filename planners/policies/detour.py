@@ -90,14 +90,16 @@ class RouteDetour:
 
     def prepare(self, scenario: Scenario) -> None:
         """Compiles the router's clearance programs for `scenario` (with up to four
-        circles added) before an episode, so no detour's latency includes them."""
+        circles added: pop-up obstacles, failed drones) and for all its drones or all but
+        one, before an episode, so that no detour's latency includes a compilation."""
         if scenario.room is None:
             return
         problem = self._problem(scenario)
         (route,) = grid_routes(problem, margin=self.margin, cell=self.cell, order=[0])
         smooth_route(route, problem, margin=self.margin, iterations=1)
-        self.blocked(scenario, np.broadcast_to(scenario.starts, (self.n_points,
-                                                                 *scenario.starts.shape)))
+        for m in {scenario.n_agents, max(1, scenario.n_agents - 1)}:
+            self.blocked(scenario, np.broadcast_to(scenario.starts[:m], (self.n_points, m,
+                                                                         scenario.dim)))
 
     def blocked(self, scenario: Scenario, positions: np.ndarray) -> np.ndarray:
         """Which drones' path `positions` (K, M, dim) touches an obstacle or a wall of
