@@ -32,6 +32,11 @@ Usage::
     python benchmarks/events.py                         # every scenario and case, 20 episodes
     python benchmarks/events.py --quick                 # room_swap M = 8, obstacle, 2 episodes
     python benchmarks/events.py --ppo runs/ppo_events   # PPO rows (SB3 runs, per scenario)
+    python benchmarks/events.py --detour --followups 1  # re-planning with both levers
+
+``--detour`` gives the re-planning policies a :class:`planners.policies.RouteDetour` (grid
+routes for the drones a pop-up obstacle blocks); ``--followups N`` starts N more re-plans
+as soon as an event's re-plan flies.
 """
 
 from __future__ import annotations
