@@ -396,8 +396,12 @@ class ReplanningPolicy(_PolicyBase):
             floor = 0.0 if self.min_plan_clearance is None else self.min_plan_clearance
             if self.detour is not None and least < floor:
                 ref = self.tracker.reference
-                alt = self.detour.plan(sub, ref.times[j:] - ref.times[j], ref.positions[j:, live],
-                                       ref.velocities[j:, live])
+                try:
+                    alt = self.detour.plan(sub, ref.times[j:] - ref.times[j],
+                                           ref.positions[j:, live], ref.velocities[j:, live])
+                except ValueError as err:  # no route: the re-plan is judged on its own
+                    alt = None
+                    self.stats["failures"].append(f"step {k}: detour: {err}")
                 alt_least = (-math.inf if alt is None
                              else self._least_clearance(sub, np.asarray(alt.positions)))
                 if alt_least > least:

@@ -92,6 +92,19 @@ def test_the_policy_flies_the_detour_where_the_replan_would_collide():
     np.testing.assert_allclose(flown.positions[:, 1], plain.positions[:, 1], atol=1e-4)
 
 
+class _NoRoute:
+    def plan(self, scenario, times, positions, velocities):
+        raise ValueError("drone 0: no grid path")
+
+
+def test_a_detour_without_a_route_leaves_the_replan_to_its_checks():
+    policy, flown, _ = _flight(_NoRoute())
+    assert policy.stats["detours"] == 0 and policy.stats["event_replans"] == 1
+    assert any("detour: drone 0: no grid path" in m for m in policy.stats["failures"])
+    # the re-plan was judged as without a detour: clearer than the current plan, it flew
+    assert policy.stats["replans"] == 1 and policy.stats["replan_failures"] == 0
+
+
 def test_bad_detour_settings_are_refused():
     with pytest.raises(ValueError, match="cell"):
         RouteDetour(cell=0.0)
