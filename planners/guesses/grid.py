@@ -34,13 +34,14 @@ from planners.guesses.timing import rest_to_rest
 from planners.problem import ControlProblem
 from tsymp_env.geometry import static_clearances
 
-__all__ = ["best_routes", "grid_edges", "grid_points", "grid_routes", "nearest_free",
-           "polyline_at", "route_cost", "route_states", "shortest_grid_paths", "smooth_route"]
+__all__ = ["best_routes", "free_clearance", "grid_edges", "grid_points", "grid_routes",
+           "nearest_free", "polyline_at", "route_cost", "route_states", "shortest_grid_paths",
+           "smooth_route"]
 
 _static_clearances = jax.jit(static_clearances)
 
 
-def _free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
+def free_clearance(points: np.ndarray, problem: ControlProblem) -> np.ndarray:
     """Smallest obstacle/wall clearance of each point (shape (N, dim) -> (N,))."""
     return np.asarray(_static_clearances(jnp.asarray(points), problem.geometry, problem.radius))
 
@@ -160,7 +161,7 @@ def grid_routes(problem: ControlProblem, *, margin: float = 0.01, cell: float = 
     lo, hi = room[:, 0] + problem.radius, room[:, 1] - problem.radius
     shape = tuple(int(n) for n in np.floor((hi - lo) / cell).astype(int) + 1)
     pts = grid_points([lo[a] + cell * np.arange(n) for a, n in enumerate(shape)])
-    clear = _free_clearance(pts, problem)
+    clear = free_clearance(pts, problem)
     free = clear >= margin
     rows, cols, lengths = grid_edges(shape, free, cell)
     cell_cost = 1.0 + centre_weight * np.exp(-np.maximum(clear, 0.0) / 0.02)
@@ -218,7 +219,7 @@ def smooth_route(route: np.ndarray, problem: ControlProblem, *, margin: float = 
     for _ in range(iterations):
         new = r.copy()
         new[1:-1] = 0.5 * r[1:-1] + 0.25 * (r[:-2] + r[2:])
-        ok = _free_clearance(new, problem) >= margin
+        ok = free_clearance(new, problem) >= margin
         ok[[0, -1]] = True
         r = np.where(ok[:, None], new, r)
         r = _resample_by_arc_length(r, n_points)

@@ -27,24 +27,19 @@ from __future__ import annotations
 
 import time
 
-import jax
 import numpy as np
 from scipy.interpolate import CubicHermiteSpline
 
-from planners.guesses.grid import grid_routes, polyline_at, smooth_route
+from planners.guesses.grid import free_clearance, grid_routes, polyline_at, smooth_route
 from planners.guesses.timing import hermite_basis
 from planners.plan import Plan, PlanMeta
 from planners.policies.reference import path_spline
 from planners.policies.replan_program import bucket_capacity, pad_geometry
 from planners.problem import ControlProblem
 from tsymp_env.checks import check_float, check_int
-from tsymp_env.geometry import static_clearances
 from tsymp_env.scenario import Scenario
 
 __all__ = ["RouteDetour"]
-
-_static_clearances = jax.jit(static_clearances)
-
 
 def _arc_length_profile(tau: np.ndarray, length: float, horizon: float, start_speed: float,
                         goal_speed: float) -> np.ndarray:
@@ -101,14 +96,15 @@ class RouteDetour:
             self.blocked(scenario, np.broadcast_to(scenario.starts[:m], (self.n_points, m,
                                                                          scenario.dim)))
 
-    def blocked(self, scenario: Scenario, positions: np.ndarray) -> np.ndarray:
+    def blocked(self, scenario: Scenario, positions: np.ndarray,
+                problem: ControlProblem | None = None) -> np.ndarray:
         """Which drones' path `positions` (K, M, dim) touches an obstacle or a wall of
-        `scenario` (true radius): a bool mask, shape (M,)."""
+        `scenario` (true radius): a bool mask, shape (M,). `problem`: its padded problem,
+        if already built."""
         positions = np.asarray(positions, np.float64)
         k, m, d = positions.shape
-        problem = self._problem(scenario)
-        clear = np.asarray(_static_clearances(positions.reshape(-1, d), problem.geometry,
-                                              scenario.radius)).reshape(k, m)
+        problem = self._problem(scenario) if problem is None else problem
+        clear = free_clearance(positions.reshape(-1, d), problem).reshape(k, m)
         return np.min(clear, axis=0) < 0.0
 
     def plan(self, scenario: Scenario, times: np.ndarray, positions: np.ndarray,
@@ -146,12 +142,12 @@ class RouteDetour:
         out = CubicHermiteSpline(times, positions, velocities, axis=0)(np.clip(grid, 0.0,
                                                                              times[-1]))
         out[0] = scenario.starts  # the drones are where they are, not where the plan was
-        blocked = self.blocked(scenario, out)  # on the fixed grid: one compiled check
+        problem = self._problem(scenario)
+        blocked = self.blocked(scenario, out, problem)  # on the fixed grid: compiled once
         if not blocked.any():
             return None
         agents = [int(i) for i in np.flatnonzero(blocked)]
         kept = [out[:, i] for i in range(m) if not blocked[i]]
-        problem = self._problem(scenario)
         routes = [smooth_route(r, problem, margin=self.margin, iterations=self.smoothing)
                   for r in grid_routes(problem, margin=self.margin, cell=self.cell,
                                        order=agents, avoid=kept,
