@@ -162,6 +162,9 @@ def _parser() -> argparse.ArgumentParser:
                         choices=PLAN_METHODS)
     parser.add_argument("--margins", type=float, nargs="+", default=[0.0, 0.005],
                         help="safety margins of the plans (default 0 and 5 mm)")
+    parser.add_argument("--reference", nargs="+", choices=("plan", "spline"), default=["plan"],
+                        help="what each plan's tracking row follows, one row each (tsymp "
+                             "compare's --reference; default plan)")
     parser.add_argument("--budget-s", type=float, default=1800.0,
                         help="wall-time budget per RL training run (default 1800)")
     parser.add_argument("--curve-points", type=int, default=6,
@@ -226,7 +229,8 @@ def main(argv: list[str] | None = None) -> int:
         for sigma in args.noise:
             config = EvaluationConfig(episodes=args.episodes, seed=args.seed, action_noise=sigma)
             rows = compare_methods(scenario, plans=[p["dir"] for p in plans if p["ok"]],
-                                   models=models, config=config)
+                                   models=models, config=config,
+                                   references=tuple(args.reference))
             title = (f"{name} (k = {scenario.drag}), {args.episodes} episodes, action noise "
                      f"{sigma}")
             paths = write_comparison(rows, os.path.join(base, f"noise_{sigma:g}"), title)

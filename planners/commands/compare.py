@@ -33,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="plan.npz or directory of `tsymp plan` (repeatable)")
     parser.add_argument("--model", action="append", default=[], metavar="DIR",
                         help="run directory of `tsymp train-rl` (repeatable)")
+    parser.add_argument("--reference", nargs="+", choices=("plan", "spline"), default=["plan"],
+                        help="what each plan's tracking row follows, one row each: plan, its "
+                             "own states (default); spline, the spline through its positions")
     parser.add_argument("--episodes", type=int, default=20, help="seeded episodes (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed S + i")
     parser.add_argument("--action-noise", type=float, default=0.0, metavar="SIGMA",
@@ -62,7 +65,8 @@ def run(args: argparse.Namespace) -> int:
     config = EvaluationConfig(episodes=args.episodes, seed=args.seed,
                               action_noise=args.action_noise, wind=args.wind,
                               start_jitter=args.start_jitter, goal_tolerance=args.goal_tolerance)
-    rows = compare_methods(scenario, plans=args.plan, models=args.model, config=config)
+    rows = compare_methods(scenario, plans=args.plan, models=args.model, config=config,
+                           references=tuple(args.reference))
     title = (f"{scenario.name}: {config.episodes} episode(s), action noise "
              f"{config.action_noise}, wind {config.wind}, start jitter {config.start_jitter}")
     from dataclasses import asdict

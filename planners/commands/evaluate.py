@@ -57,6 +57,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="replay: open loop; track: time-varying LQR around the plan; "
                              "replan: re-solve with TSympOCNet every --every steps "
                              "(default track)")
+    parser.add_argument("--reference", choices=("plan", "spline"), default="plan",
+                        help="track: follow the plan's own states (default) or the spline "
+                             "through its positions (for a plan whose velocities are not the "
+                             "rate of its positions)")
     parser.add_argument("--episodes", type=int, default=20, help="seeded episodes (default 20)")
     parser.add_argument("--seed", type=int, default=0, help="episode i uses seed S + i")
     parser.add_argument("--action-noise", type=float, default=0.0, metavar="SIGMA",
@@ -122,7 +126,7 @@ def _replay(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
 def _track(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
     from planners.policies.tracking import PlanTrackingPolicy
 
-    return PlanTrackingPolicy(plan)
+    return PlanTrackingPolicy(plan, reference=args.reference)
 
 
 def _replan(args: argparse.Namespace, plan: Plan, scenario: Scenario) -> Any:
@@ -170,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
         plan = load_plan(args.plan)
         scenario = plan.scenario
         source = {"plan": os.path.relpath(args.plan), "plan_margin": plan.margin}
+        if args.policy == "track":
+            source["reference"] = args.reference
     config = EvaluationConfig(episodes=args.episodes, seed=args.seed,
                               action_noise=args.action_noise, wind=args.wind,
                               start_jitter=args.start_jitter, goal_tolerance=args.goal_tolerance,

@@ -26,7 +26,8 @@ COLUMNS = (("method", "method"), ("success_rate", "success"),
            ("ms_per_step", "policy ms / step"))
 
 
-def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
+def _plan_policies(path: str, references: tuple[str, ...] = ("plan",)
+                   ) -> list[tuple[str, Any, float, dict[str, Any]]]:
     from planners.plan import load_plan
     from planners.policies.replay import PlanReplayPolicy
     from planners.policies.tracking import PlanTrackingPolicy
@@ -47,7 +48,9 @@ def _plan_policies(path: str) -> list[tuple[str, Any, float, dict[str, Any]]]:
               "margin": plan.margin}
     out = [] if spec is not None and not spec.replayable else [
         (f"{name} replay", PlanReplayPolicy(plan), compute, source)]
-    return [*out, (f"{name} tracking", PlanTrackingPolicy(plan), compute, source)]
+    return [*out, *((f"{name} tracking" + ("" if ref == "plan" else f" ({ref})"),
+                      PlanTrackingPolicy(plan, reference=ref), compute, source)
+                     for ref in references)]
 
 
 def _row(method: str, report: dict[str, Any], compute_s: float,
@@ -63,7 +66,8 @@ def _row(method: str, report: dict[str, Any], compute_s: float,
 
 
 def compare_methods(scenario: Scenario, *, plans: list[str] = (), models: list[str] = (),
-                    config: EvaluationConfig | None = None) -> list[dict[str, Any]]:
+                    config: EvaluationConfig | None = None,
+                    references: tuple[str, ...] = ("plan",)) -> list[dict[str, Any]]:
     """Evaluates every plan (replay and tracking) and every SB3 run on `scenario`.
 
     Args:
@@ -71,23 +75,33 @@ def compare_methods(scenario: Scenario, *, plans: list[str] = (), models: list[s
         plans: plan.npz files or directories written by ``tsymp plan``.
         models: Run directories written by ``tsymp train-rl`` (SB3 or RLlib).
         config: The evaluation (view is set per method); default 20 episodes.
+        references: What each plan's tracking rows follow, one row per entry (see
+            :class:`~planners.policies.tracking.PlanTrackingPolicy`): ``"plan"``, the
+            plan's own states (the row "X tracking"), ``"spline"``, the spline through its
+            positions ("X tracking (spline)").
 
     Returns:
         One row per method with the keys of :data:`COLUMNS` and the sources.
 
     Raises:
-        ValueError: Without any method, or when a plan or run does not match `scenario`.
+        ValueError: Without any method, when a plan or run does not match `scenario`, or
+            on an unknown or empty `references`.
     """
     from dataclasses import replace
 
+    from planners.policies.tracking import REFERENCES
     from planners.rl.policy import load_policy
 
     if not plans and not models:
         raise ValueError("nothing to compare: give at least one --plan DIR or --model DIR")
+    references = tuple(references)
+    if not references or any(r not in REFERENCES for r in references):
+        raise ValueError(f"references must be a non-empty list of {list(REFERENCES)}, got "
+                         f"{list(references)}")
     config = config or EvaluationConfig()
     rows = []
     for path in plans:
-        for method, policy, compute, source in _plan_policies(path):
+        for method, policy, compute, source in _plan_policies(path, references):
             report = evaluate_policy(policy, scenario, replace(config, view="parallel"))
             rows.append(_row(method, report, compute, source))
     for path in models:

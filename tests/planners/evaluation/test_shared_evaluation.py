@@ -182,6 +182,34 @@ def test_cli_evaluate_writes_evaluation_json_and_a_gif(plan_dir, tmp_path, capsy
     assert "success rate" in capsys.readouterr().out
 
 
+def test_compare_tracks_the_position_spline_beside_the_plan_when_asked(tmp_path):
+    """A plan whose velocities are not the rate of its positions: its "tracking" row follows
+    those velocities off the checked path, its "tracking (spline)" row flies the positions
+    (terminal error 100 x smaller), and the CLI records which reference it flew."""
+    from planners.evaluation.compare import compare_methods
+
+    scenario = parallel_lanes(3, drag=0.3)
+    plan = cubic_plan(scenario, 1001)
+    wrong = plan._replace(velocities=plan.velocities
+                          * (1 + 0.3 * np.sin(plan.times))[:, None, None])
+    save_plan(wrong, tmp_path / "plan.npz")
+    rows = compare_methods(scenario, plans=[str(tmp_path)], references=("plan", "spline"),
+                           config=EvaluationConfig(episodes=1))
+    by_name = {r["method"]: r for r in rows}
+    assert list(by_name) == ["cubic replay", "cubic tracking", "cubic tracking (spline)"]
+    assert (100 * by_name["cubic tracking (spline)"]["terminal_error"]
+            < by_name["cubic tracking"]["terminal_error"]), rows
+    with pytest.raises(ValueError, match=r"references must be a non-empty list of \['plan', "
+                                         r"'spline'\], got \['positions'\]"):
+        compare_methods(scenario, plans=[str(tmp_path)], references=("positions",))
+    assert main(["evaluate", "--plan", str(tmp_path), "--reference", "spline", "--episodes",
+                 "1", "--out", str(tmp_path / "eval")]) == 0
+    report = json.loads((tmp_path / "eval" / "evaluation.json").read_text())
+    assert report["reference"] == "spline"
+    spline_error = by_name["cubic tracking (spline)"]["terminal_error"]
+    assert report["aggregate"]["terminal_error"]["mean"] == pytest.approx(spline_error)
+
+
 def test_cli_evaluate_replay_defaults_to_the_plan_directory(plan_dir):
     assert main(["evaluate", "--plan", str(plan_dir / "plan.npz"), "--policy", "replay",
                  "--episodes", "1"]) == 0

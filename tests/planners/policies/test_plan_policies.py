@@ -89,11 +89,14 @@ def test_tracking_the_position_spline_follows_the_checked_positions():
     mended = spline_plan(wrong)
     np.testing.assert_allclose(mended.velocities, plan.velocities, atol=1e-9)
     error = {}
-    for name, p in (("wrong", wrong), ("mended", mended)):
-        flown = _fly(PlanTrackingPolicy(p, env), env)
+    for name, policy in (("wrong", PlanTrackingPolicy(wrong, env)),
+                         ("mended", PlanTrackingPolicy(mended, env)),
+                         ("reference", PlanTrackingPolicy(wrong, env, reference="spline"))):
+        flown = _fly(policy, env)
         planned = resample_plan(plan, env.dt, env.max_steps).positions
         error[name] = np.abs(flown.positions - planned).max()
     assert error["mended"] < 1e-4 < 1e-2 < error["wrong"], error
+    assert error["reference"] == error["mended"]  # the option is the spline, nothing else
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -287,6 +290,7 @@ def test_bad_replay_options_raise(kwargs, match):
     ({"r": float("nan")}, "`r` must be a finite number > 0, got nan"),
     ({"terminal_scale": -1.0}, "`terminal_scale` must be a finite number >= 0"),
     ({"n_substeps": 0}, "`n_substeps` must be an int >= 1"),
+    ({"reference": "positions"}, "`reference` must be one of"),
 ])
 def test_bad_tracking_options_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
