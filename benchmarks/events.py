@@ -151,6 +151,7 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
                                    latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
                             latency=args.latency, followups=args.followups,
+                            retry_unclear=args.retry_unclear,
                             detour=RouteDetour() if args.detour else None)
 
 
@@ -173,7 +174,8 @@ def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
                    steps_per_replan=getattr(getattr(policy, "planner", None), "steps", None),
                    replan_budget_s=every * dt, replan_failures=sum(
                        e.get("policy_replan_failures", 0) for e in report["episodes"]),
-                   detours=sum(e.get("policy_detours", 0) for e in report["episodes"]))
+                   detours=sum(e.get("policy_detours", 0) for e in report["episodes"]),
+                   unclear=sum(e.get("policy_replan_unclear", 0) for e in report["episodes"]))
     return row
 
 
@@ -229,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
                         "positions (default) or its own velocities and controls")
     p.add_argument("--followups", type=int, default=0,
                    help="re-plans started right after an event's re-plan flies (default 0)")
+    p.add_argument("--no-retry-unclear", dest="retry_unclear", action="store_false",
+                   help="re-plan on the schedule only after a re-plan that flies through "
+                        "something (ReplanningPolicy(retry_unclear=False))")
     p.add_argument("--detour", action="store_true",
                    help="re-planning policies fall back on grid-route detours for the drones "
                         "an obstacle blocks (planners.policies.RouteDetour)")
@@ -293,6 +298,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "replan_margin": args.replan_margin,
                                       "reference": args.reference, "detour": args.detour,
                                       "followups": args.followups,
+                                      "retry_unclear": args.retry_unclear,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

@@ -140,11 +140,12 @@ class TSympOCNetReplanner:
     def calibrate(self, scenario: Scenario, warm_start: Any = None) -> int:
         """Times re-plans of `scenario` and sets :attr:`budget_steps` from `latency_budget`.
 
-        One call of all ``config.adam_steps`` steps and one of a quarter of them (after a
-        first, compiling call where the program is new) give the seconds per step and the
-        rest of a call; the
-        budget's steps are what fits in `latency_budget`, clipped to [`min_steps`,
-        ``config.adam_steps``]. The results are dropped and the call counter kept.
+        Calls of all ``config.adam_steps`` steps and of a quarter of them (after a first,
+        compiling call where the program is new), three of each, alternating, give the
+        seconds per step and the rest of a call from their medians (one pair alone let a
+        moment of load change the count by 2 x between runs); the budget's steps are what
+        fits in `latency_budget`, clipped to [`min_steps`, ``config.adam_steps``]. The
+        results are dropped and the call counter kept.
 
         Raises:
             ValueError: If the replanner has no `latency_budget`.
@@ -155,11 +156,13 @@ class TSympOCNetReplanner:
         few = max(1, most // 4)
         if (scenario.n_agents, self.capacity) not in self._programs:
             self._run(scenario, warm_start, most)  # compiles, untimed
-        seconds = {}
-        for n in (most, few):
-            start = time.perf_counter()
-            self._run(scenario, warm_start, n)
-            seconds[n] = time.perf_counter() - start
+        timings: dict[int, list[float]] = {most: [], few: []}
+        for _ in range(3):
+            for n in (most, few):
+                start = time.perf_counter()
+                self._run(scenario, warm_start, n)
+                timings[n].append(time.perf_counter() - start)
+        seconds = {n: float(np.median(t)) for n, t in timings.items()}
         per_step = (max(seconds[most] - seconds[few], 0.0) / (most - few) if most > few
                     else seconds[most] / most)
         per_step = max(per_step, 1e-9)

@@ -105,3 +105,39 @@ def test_follow_up_replans_start_as_soon_as_the_event_replan_flies():
         assert policy.stats["event_replans"] == 1
     with pytest.raises(ValueError, match="followups"):
         ReplanningPolicy(planner, scenario=env.scenario, followups=-1)
+
+
+class _Nudging(RecordingCubic):
+    """The cubic, with drone 0 bent away from the lane by 2.5 cm more at every call."""
+
+    def plan(self, scenario, warm_start=None):
+        from planners.policies.reference import path_spline
+
+        plan, warm = super().plan(scenario, warm_start)
+        s = plan.times / plan.times[-1]
+        positions = np.array(plan.positions)
+        positions[:, 0, 1] -= 0.025 * self.calls * np.sin(np.pi * s) ** 2
+        w, v, u = path_spline(plan.times, positions, scenario.start_velocities,
+                              scenario.goal_velocities, scenario.drag)
+        return plan._replace(positions=w, velocities=v, controls=u), warm
+
+
+@pytest.mark.parametrize("retry", [True, False])
+def test_a_replan_flown_through_an_obstacle_is_refined_at_once_until_clear(retry):
+    """The event's re-plan still touches the pop-up (clearer than the old plan, so it flies);
+    with `retry_unclear` the next re-plans start back to back until one is clear."""
+    event = AddObstacle(time=10.0 / 3.0, obstacle=Circle(center=[0.0, -0.27], radius=0.04))
+    env = _env(event)
+    policy = ReplanningPolicy(_Nudging(), plan=cubic_plan(env.scenario, 501), env=env,
+                              every=1000, latency=0.0, retry_unclear=retry)
+    rollout(policy, env, seed=0)
+    steps, clear = policy.stats["replan_steps"], policy.stats["replan_clearances"]
+    assert clear[0] < 0 and policy.stats["event_replans"] == 1
+    if retry:
+        assert len(steps) >= 2 and steps == list(range(67, 67 + len(steps)))
+        assert all(c < 0 for c in clear[:-1]) and clear[-1] >= 0  # stops at the first clear
+        assert policy.stats["replan_unclear"] == len(steps) - 1
+    else:
+        assert steps == [67] and policy.stats["replan_unclear"] == 1
+    with pytest.raises(ValueError, match="retry_unclear"):
+        ReplanningPolicy(_Nudging(), scenario=env.scenario, retry_unclear="yes")

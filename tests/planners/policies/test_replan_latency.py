@@ -149,35 +149,40 @@ def test_a_run_of_fewer_steps_equals_a_program_of_that_many_steps():
 class _Clock:
     """A fake perf_counter that a fake re-plan advances by 50 ms + 4 ms per step."""
 
-    def __init__(self):
-        self.now, self.runs = 0.0, []
+    def __init__(self, spike_at: int | None = None):
+        self.now, self.runs, self.spike_at = 0.0, [], spike_at
 
     def __call__(self):
         return self.now
 
     def run(self, scenario, warm_start, steps):
         self.now += 0.05 + 0.004 * steps
+        if len(self.runs) == self.spike_at:  # a moment of load: this call takes 1 s more
+            self.now += 1.0
         self.runs.append(steps)
         return None, warm_start
 
 
-@pytest.mark.parametrize("budget, steps", [(0.35, 75), (0.01, 10), (10.0, 100)])
-def test_a_latency_budget_runs_the_steps_that_fit(monkeypatch, budget, steps):
+@pytest.mark.parametrize("budget, steps, spike_at", [
+    (0.35, 75, None), (0.01, 10, None), (10.0, 100, None),
+    (0.35, 75, 1), (0.35, 75, 2), (0.35, 75, 6),  # one slow timed call changes nothing
+])
+def test_a_latency_budget_runs_the_steps_that_fit(monkeypatch, budget, steps, spike_at):
     import planners.policies.network_replanner as nr
 
     s = parallel_lanes(2)
     planner = TSympOCNetReplanner(s, TINY.replace(adam_steps=100, chunk=100),
                                   latency_budget=budget)
-    clock = _Clock()
+    clock = _Clock(spike_at)
     monkeypatch.setattr(nr.time, "perf_counter", clock)
     monkeypatch.setattr(planner, "_run", clock.run)
-    planner.plan(s)  # calibrates first: a compiling run, then 100 and 25 steps timed
-    assert clock.runs == [100, 100, 25, steps]
+    planner.plan(s)  # calibrates first: a compiling run, then 3 x (100 and 25 steps) timed
+    assert clock.runs == [100] + [100, 25] * 3 + [steps]
     assert planner.step_seconds == pytest.approx(0.004) and planner.fixed_seconds == (
         pytest.approx(0.05))
     assert planner.budget_steps == planner.steps == steps  # (0.35 - 0.05) / 0.004 = 75
     planner.plan(s)
-    assert clock.runs[-1] == steps and len(clock.runs) == 5  # calibrated once
+    assert clock.runs[-1] == steps and len(clock.runs) == 9  # calibrated once
     assert planner.calls == 0  # the fake runs do not count; calibration keeps the counter
 
 
