@@ -151,7 +151,7 @@ def make_policy(kind: str, plan: Plan, params: Any, args: argparse.Namespace) ->
                                    latency_budget=args.replan_latency_budget)
     return ReplanningPolicy(planner, plan=plan, warm_start=warm, every=args.every,
                             latency=args.latency, followups=args.followups,
-                            retry_unclear=args.retry_unclear,
+                            refine_below=args.refine_below,
                             detour=RouteDetour() if args.detour else None)
 
 
@@ -175,7 +175,7 @@ def _row(kind: str, report: dict[str, Any], policy: Any, dt: float,
                    replan_budget_s=every * dt, replan_failures=sum(
                        e.get("policy_replan_failures", 0) for e in report["episodes"]),
                    detours=sum(e.get("policy_detours", 0) for e in report["episodes"]),
-                   unclear=sum(e.get("policy_replan_unclear", 0) for e in report["episodes"]))
+                   thin=sum(e.get("policy_replan_thin", 0) for e in report["episodes"]))
     return row
 
 
@@ -185,6 +185,19 @@ def _fmt(row: dict[str, Any]) -> str:
     return (f"| {row['scenario']} | {row['case']} | {row['policy']} | {row['episodes']} | "
             f"{row['success_rate']:.2f} | {row['episodes_with_collision']} | {row['cost']:.4f} | "
             f"{row['terminal_error']:.2e} | {lat} |")
+
+
+def _refine_below(text: str) -> float | None:
+    """--refine-below: metres, or "none"."""
+    if text.lower() == "none":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be metres or 'none', got {text!r}")
+    return value
 
 
 def _latency(text: str) -> str | float:
@@ -231,9 +244,9 @@ def main(argv: list[str] | None = None) -> int:
                         "positions (default) or its own velocities and controls")
     p.add_argument("--followups", type=int, default=0,
                    help="re-plans started right after an event's re-plan flies (default 0)")
-    p.add_argument("--no-retry-unclear", dest="retry_unclear", action="store_false",
-                   help="re-plan on the schedule only after a re-plan that flies through "
-                        "something (ReplanningPolicy(retry_unclear=False))")
+    p.add_argument("--refine-below", type=_refine_below, default=0.005, metavar="M|none",
+                   help="a re-plan flown with a planned clearance below M metres is refined "
+                        "at once (ReplanningPolicy(refine_below=...); default 0.005)")
     p.add_argument("--detour", action="store_true",
                    help="re-planning policies fall back on grid-route detours for the drones "
                         "an obstacle blocks (planners.policies.RouteDetour)")
@@ -298,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
                                       "replan_margin": args.replan_margin,
                                       "reference": args.reference, "detour": args.detour,
                                       "followups": args.followups,
-                                      "retry_unclear": args.retry_unclear,
+                                      "refine_below": args.refine_below,
                                       "rows": rows})
     print(f"wrote {os.path.relpath(args.out)}")
     return 0

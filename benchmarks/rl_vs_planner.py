@@ -85,7 +85,7 @@ def _success(run_dir: str, scenario: Any, episodes: int, seed: int) -> float:
 
 
 def _train_sb3(scenario: Any, algo: str, seed: int, out: str, budget_s: float, points: int,
-               episodes: int, reuse: bool) -> list[tuple[float, float]]:
+               episodes: int, reuse: bool, config: Any = None) -> list[tuple[float, float]]:
     from planners.rl.train import train_rl
 
     curve: list[tuple[float, float]] = []
@@ -96,7 +96,7 @@ def _train_sb3(scenario: Any, algo: str, seed: int, out: str, budget_s: float, p
     for k in range(points):
         run = train_rl(scenario, algo=algo, mode="shared", seed=seed, out_dir=out,
                        timesteps=10**9, time_budget_s=budget_s / points, progress=False,
-                       resume=k > 0)
+                       resume=k > 0, config=config)
         curve.append((run["training_seconds"], _success(out, scenario, episodes, seed)))
         print(f"  {algo} (SB3) segment {k + 1}/{points}: {run['total_timesteps']} steps in "
               f"{run['training_seconds']:.0f} s, success {curve[-1][1]:.2f}", flush=True)
@@ -106,12 +106,14 @@ def _train_sb3(scenario: Any, algo: str, seed: int, out: str, budget_s: float, p
 
 
 def _train_rllib(scenario: Any, algo: str, seed: int, out: str, budget_s: float,
-                 episodes: int, reuse: bool, runners: int) -> list[tuple[float, float]]:
+                 episodes: int, reuse: bool, runners: int,
+                 config: Any = None) -> list[tuple[float, float]]:
     from planners.rl.rllib import train_rllib
 
     if not (reuse and os.path.exists(os.path.join(out, "checkpoint"))):
         run = train_rllib(scenario, algo=algo, seed=seed, out_dir=out, timesteps=10**9,
-                          time_budget_s=budget_s, num_env_runners=runners, progress=False)
+                          time_budget_s=budget_s, num_env_runners=runners, progress=False,
+                          config=config)
         print(f"  {algo} (RLlib) {run['total_timesteps']} steps in "
               f"{run['training_seconds']:.0f} s", flush=True)
     with open(os.path.join(out, "run.json"), encoding="utf-8") as f:
@@ -153,6 +155,20 @@ def _plot_curve(name: str, curves: dict[str, list], plans: list[dict], rows: lis
     return path
 
 
+def _rl_config(text: str) -> Any:
+    """--rl-config: a JSON object of RLConfig fields."""
+    from planners.rl.train import RLConfig
+
+    try:
+        fields = json.loads(text)
+        if not isinstance(fields, dict):
+            raise ValueError(f"a JSON object is needed, got {type(fields).__name__}")
+        return RLConfig(**{k: tuple(v) if isinstance(v, list) else v
+                           for k, v in fields.items()})
+    except (ValueError, TypeError) as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--scenarios", nargs="+", default=list(SCENARIOS), choices=SCENARIOS)
@@ -181,6 +197,12 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--out", default=None,
                         help="results JSON (default benchmarks/results/rl_vs_planner.json, "
                              "rl_vs_planner_quick.json with --quick)")
+    parser.add_argument("--rl-config", type=_rl_config, default=None, metavar="JSON",
+                        help="RL runs: RLConfig settings that differ from the defaults, as a "
+                             "JSON object, e.g. '{\"n_copies\": 1, \"sac_gradient_steps\": "
+                             "-1}'; give a --tag with it")
+    parser.add_argument("--tag", default=None,
+                        help="suffix of the RL runs' directories and row names (a variant)")
     parser.add_argument("--reuse", action="store_true",
                         help="reuse plans and models already in --runs")
     parser.add_argument("--quick", action="store_true",
@@ -190,7 +212,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.rl_config is not None and not args.tag:
+        parser.error("--rl-config needs a --tag (the variant's runs go beside the defaults')")
     if args.quick:
         args.scenarios, args.budget_s, args.curve_points = ["single_obstacle"], 20.0, 2
         args.episodes = args.curve_episodes = 2
@@ -216,13 +241,16 @@ def main(argv: list[str] | None = None) -> int:
             if not _installed("stable_baselines3" if backend == "sb3" else "ray"):
                 skipped.append(f"{name}: {method} (backend not installed)")
                 continue
+            method = method if not args.tag else f"{method}-{args.tag}"
             out = os.path.join(base, method)
             if backend == "sb3":
                 curve = _train_sb3(scenario, algo, args.seed, out, args.budget_s,
-                                   args.curve_points, args.curve_episodes, args.reuse)
+                                   args.curve_points, args.curve_episodes, args.reuse,
+                                   args.rl_config)
             else:
                 curve = _train_rllib(scenario, algo, args.seed, out, args.budget_s,
-                                     args.curve_episodes, args.reuse, args.num_env_runners)
+                                     args.curve_episodes, args.reuse, args.num_env_runners,
+                                     args.rl_config)
             curves[method] = curve
             models.append(out)
         rows_by_noise = []
@@ -231,6 +259,10 @@ def main(argv: list[str] | None = None) -> int:
             rows = compare_methods(scenario, plans=[p["dir"] for p in plans if p["ok"]],
                                    models=models, config=config,
                                    references=tuple(args.reference))
+            if args.tag:
+                for row in rows:
+                    if "model" in row:
+                        row["method"] += f" [{args.tag}]"
             title = (f"{name} (k = {scenario.drag}), {args.episodes} episodes, action noise "
                      f"{sigma}")
             paths = write_comparison(rows, os.path.join(base, f"noise_{sigma:g}"), title)
@@ -251,6 +283,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "rl_vs_planner", "started": started, "quick": args.quick,
         "command": " ".join(["benchmarks/rl_vs_planner.py", *(argv or sys.argv[1:])]),
         "budget_s_per_rl_run": args.budget_s, "seed": args.seed, "skipped": skipped,
+        "tag": args.tag, "rl_config": None if args.rl_config is None else asdict(args.rl_config),
         "machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                     "load_average": os.getloadavg()},
         "results": results}, indent=1)

@@ -14,7 +14,7 @@ from planners.policies.base import Planner, _PolicyBase, _Tracker, make_tracker
 from planners.policies.observation import env_spec
 from planners.policies.reference import check_plan_matches
 from planners.policies.replan_program import ObstacleCapacity, bucket_capacity, pad_geometry
-from tsymp_env.checks import check_bool, check_int
+from tsymp_env.checks import check_bool, check_float, check_int
 from tsymp_env.dynamics import rk4_step
 from tsymp_env.geometry import clearances_numpy
 from tsymp_env.metrics import clearance_minima
@@ -118,8 +118,8 @@ class ReplanningPolicy(_PolicyBase):
     current plan is kept.
 
     :attr:`stats` (per episode): ``replans``, ``replan_failures``, ``replan_rejected``,
-    ``detours``, ``replan_unclear`` (re-plans flown with a planned clearance below
-    `min_plan_clearance`),
+    ``detours``, ``replan_thin`` (re-plans flown with a planned clearance below
+    `refine_below`),
     ``replan_superseded`` (pending re-plans dropped by an event), ``replan_shortened``
     (predictions cut back because the predicted state overlapped),
     ``replan_seconds``, ``failures`` (messages), ``event_replans``, and per re-plan
@@ -146,12 +146,14 @@ class ReplanningPolicy(_PolicyBase):
             the one before (0, the default: the next re-plan waits for the schedule). A
             warm-started re-plan with a small budget leaves the path near its start; the
             follow-ups move it further before the drones reach what the event changed.
-        retry_unclear: When a re-plan flies whose planned clearance is below
-            `min_plan_clearance` (0 when None), accepted because it is clearer than what
-            was left of the current plan (counted in ``replan_unclear``), the next re-plan
-            starts as soon as it takes over, from it, and so on until one is clear
-            (default True). A re-plan with a small budget may move the paths only part of
-            the way round a pop-up obstacle; the next scheduled re-plan can come too late.
+        refine_below: When a re-plan flies whose least planned clearance (true radius)
+            is below this, in metres (counted in ``replan_thin``), the next re-plan starts
+            as soon as it takes over, from it, and so on until one reaches it; None: off.
+            The default, 5 mm, is half the TSympOCNet re-planner's margin
+            (:data:`~planners.policies.replanners.REPLAN_MARGIN`): a re-plan that ends
+            further below its margin has not converged, as when a small budget moves the
+            paths only part of the way round a pop-up obstacle, and the next scheduled
+            re-plan can come too late.
         error_threshold: Also re-plan when the position error exceeds this (None: off).
         min_remaining_steps: No re-plan with fewer steps left than this.
         min_plan_clearance: Reject a re-plan whose least planned clearance (against the
@@ -173,7 +175,7 @@ class ReplanningPolicy(_PolicyBase):
 
     def __init__(self, planner: Planner, *, plan: Plan | None = None, env: Any = None,
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
-                 followups: int = 0, retry_unclear: bool = True,
+                 followups: int = 0, refine_below: float | None = 0.005,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
                  predict: bool = True, detour: Any = None, dt: float | None = None,
@@ -185,7 +187,8 @@ class ReplanningPolicy(_PolicyBase):
                             f"{type(planner).__name__}")
         every = check_int("every", every, minimum=1)
         self.followups = check_int("followups", followups, minimum=0)
-        self.retry_unclear = check_bool("retry_unclear", retry_unclear)
+        self.refine_below = (None if refine_below is None
+                             else check_float("refine_below", refine_below))
         if error_threshold is not None and not error_threshold > 0:
             raise ValueError(f"`error_threshold` must be > 0 or None, got {error_threshold!r}")
         min_remaining_steps = check_int("min_remaining_steps", min_remaining_steps, minimum=1)
@@ -259,7 +262,7 @@ class ReplanningPolicy(_PolicyBase):
         self._followups_left = 0  # follow-up re-plans still to start after an event's
         self.last_plan_step: int | None = None if self._first is None else 0
         self.stats: dict[str, Any] = {"replans": 0, "replan_failures": 0, "replan_rejected": 0,
-                                      "detours": 0, "replan_unclear": 0,
+                                      "detours": 0, "replan_thin": 0,
                                       "replan_superseded": 0, "replan_shortened": 0,
                                       "replan_seconds": 0.0, "failures": [],
                                       "event_replans": 0, "replan_latencies": [],
@@ -446,10 +449,9 @@ class ReplanningPolicy(_PolicyBase):
         self.stats["event_replans"] += int(event)
         self.last_plan_step, self.warm_agents = k, agents
         self.pending = _Pending(k, k + delay, tracker, warm, live)
-        if least < (0.0 if self.min_plan_clearance is None else self.min_plan_clearance):
-            self.stats["replan_unclear"] += 1
-            if self.retry_unclear:
-                self._followups_left = max(self._followups_left, 1)
+        if self.refine_below is not None and least < self.refine_below:
+            self.stats["replan_thin"] += 1
+            self._followups_left = max(self._followups_left, 1)
 
     def _switch(self, k: int) -> None:
         """Flies the pending plan once its latency has passed."""

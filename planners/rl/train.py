@@ -88,6 +88,9 @@ class RLConfig:
         sac_buffer_size: SAC replay buffer size.
         sac_batch_size: SAC minibatch size.
         sac_learning_starts: SAC steps of random actions before learning.
+        sac_gradient_steps: SAC gradient steps per step of all copies (1, the default:
+            one per ``copies x drones`` transitions in mode "shared"); -1: one per
+            transition (SB3's ``gradient_steps=-1``), the usual replay ratio of SAC.
     """
 
     train_steps_per_horizon: int = 50
@@ -112,6 +115,7 @@ class RLConfig:
     sac_buffer_size: int = 200_000
     sac_batch_size: int = 256
     sac_learning_starts: int = 1000
+    sac_gradient_steps: int = 1
 
     def __post_init__(self) -> None:
         for key in ("train_steps_per_horizon", "ppo_n_steps", "ppo_batch_size", "ppo_epochs",
@@ -124,6 +128,9 @@ class RLConfig:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma!r}")
         for key in ("learning_rate", "sac_learning_starts"):
             check_float(key, getattr(self, key), minimum=0)
+        g = self.sac_gradient_steps
+        if isinstance(g, bool) or not isinstance(g, int) or not (g == -1 or g >= 1):
+            raise ValueError(f"`sac_gradient_steps` must be -1 or an int >= 1, got {g!r}")
         EnvOptions(**{key: getattr(self, key) for key in _ENV_KEYS})  # the env's own checks
         object.__setattr__(self, "net_arch", tuple(int(w) for w in self.net_arch))
 
@@ -159,6 +166,7 @@ def _new_model(algo: str, venv: Any, config: RLConfig, seed: int) -> Any:
                                                 "log_std_init": config.ppo_log_std_init})
     return SAC("MlpPolicy", venv, buffer_size=config.sac_buffer_size,
                batch_size=config.sac_batch_size, learning_starts=config.sac_learning_starts,
+               gradient_steps=config.sac_gradient_steps,
                gamma=config.gamma, learning_rate=config.learning_rate, seed=seed, device="cpu",
                policy_kwargs={"net_arch": arch})
 

@@ -102,9 +102,9 @@ def test_a_detour_without_a_route_leaves_the_replan_to_its_checks():
     assert policy.stats["detours"] == 0 and policy.stats["event_replans"] == 1
     assert any("detour: drone 0: no grid path" in m for m in policy.stats["failures"])
     # the event's re-plan was judged as without a detour: clearer than the current plan, it
-    # flew, and since it still collides, more followed at once (retry_unclear)
+    # flew, and since it still collides, more followed at once (refine_below)
     assert policy.stats["replan_steps"][:2] == [67, 68]
-    assert policy.stats["replan_unclear"] == policy.stats["replans"]
+    assert policy.stats["replan_thin"] == policy.stats["replans"]
 
 
 def test_bad_detour_settings_are_refused():

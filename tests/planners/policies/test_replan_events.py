@@ -122,22 +122,22 @@ class _Nudging(RecordingCubic):
         return plan._replace(positions=w, velocities=v, controls=u), warm
 
 
-@pytest.mark.parametrize("retry", [True, False])
-def test_a_replan_flown_through_an_obstacle_is_refined_at_once_until_clear(retry):
+@pytest.mark.parametrize("refine_below", [0.0, 0.005, None])
+def test_a_replan_flown_through_an_obstacle_is_refined_at_once_until_clear(refine_below):
     """The event's re-plan still touches the pop-up (clearer than the old plan, so it flies);
-    with `retry_unclear` the next re-plans start back to back until one is clear."""
+    with `refine_below` the next re-plans start back to back until one reaches it."""
     event = AddObstacle(time=10.0 / 3.0, obstacle=Circle(center=[0.0, -0.27], radius=0.04))
     env = _env(event)
     policy = ReplanningPolicy(_Nudging(), plan=cubic_plan(env.scenario, 501), env=env,
-                              every=1000, latency=0.0, retry_unclear=retry)
+                              every=1000, latency=0.0, refine_below=refine_below)
     rollout(policy, env, seed=0)
     steps, clear = policy.stats["replan_steps"], policy.stats["replan_clearances"]
     assert clear[0] < 0 and policy.stats["event_replans"] == 1
-    if retry:
-        assert len(steps) >= 2 and steps == list(range(67, 67 + len(steps)))
-        assert all(c < 0 for c in clear[:-1]) and clear[-1] >= 0  # stops at the first clear
-        assert policy.stats["replan_unclear"] == len(steps) - 1
+    if refine_below is None:
+        assert steps == [67] and policy.stats["replan_thin"] == 0
     else:
-        assert steps == [67] and policy.stats["replan_unclear"] == 1
-    with pytest.raises(ValueError, match="retry_unclear"):
-        ReplanningPolicy(_Nudging(), scenario=env.scenario, retry_unclear="yes")
+        assert len(steps) >= 2 and steps == list(range(67, 67 + len(steps)))
+        assert all(c < refine_below for c in clear[:-1]) and clear[-1] >= refine_below
+        assert policy.stats["replan_thin"] == len(steps) - 1
+    with pytest.raises(ValueError, match="refine_below"):
+        ReplanningPolicy(_Nudging(), scenario=env.scenario, refine_below=float("nan"))

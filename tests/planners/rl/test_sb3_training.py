@@ -220,10 +220,20 @@ def test_bad_training_arguments_raise(kwargs, error, match, tmp_path):
     ({"terminal_position_weight": -1.0}, "terminal_position_weight"),
     ({"random_failures": -1}, "random_failures"),
     ({"random_obstacles": 1.5}, "random_obstacles"),
+    ({"sac_gradient_steps": 0}, "`sac_gradient_steps` must be -1 or an int >= 1, got 0"),
 ])
 def test_bad_rl_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         RLConfig(**kwargs)
+
+
+@pytest.mark.parametrize("steps", [1, -1, 4])
+def test_sac_takes_the_configured_gradient_steps(steps):
+    from planners.rl.train import _make_vec_env, _new_model
+
+    config = RLConfig(n_copies=1, sac_gradient_steps=steps)
+    venv = _make_vec_env(make_scenario("single_obstacle"), "sac", "shared", config)
+    assert _new_model("sac", venv, config, seed=0).gradient_steps == steps
 
 
 def test_load_policy_refuses_a_directory_without_a_run(tmp_path):
