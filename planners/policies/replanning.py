@@ -153,7 +153,8 @@ class ReplanningPolicy(_PolicyBase):
             (:data:`~planners.policies.replanners.REPLAN_MARGIN`): a re-plan that ends
             further below its margin has not converged, as when a small budget moves the
             paths only part of the way round a pop-up obstacle, and the next scheduled
-            re-plan can come too late.
+            re-plan can come too late. A detour is not refined: the re-plan after it
+            would start from the parameters of the route it left.
         error_threshold: Also re-plan when the position error exceeds this (None: off).
         min_remaining_steps: No re-plan with fewer steps left than this.
         min_plan_clearance: Reject a re-plan whose least planned clearance (against the
@@ -405,6 +406,7 @@ class ReplanningPolicy(_PolicyBase):
                      else -math.inf)
             j = int(np.clip(k_plan - self.tracker.k0, 0, self.tracker.reference.n_steps))
             floor = 0.0 if self.min_plan_clearance is None else self.min_plan_clearance
+            detoured = False
             if self.detour is not None and least < floor:
                 ref = self.tracker.reference
                 try:
@@ -417,6 +419,7 @@ class ReplanningPolicy(_PolicyBase):
                              else self._least_clearance(sub, np.asarray(alt.positions)))
                 if alt_least > least:
                     plan, least, warm, converged = alt, alt_least, warm_before, True
+                    detoured = True
                     self.stats["detours"] += 1
             if not converged:
                 self.stats["replan_rejected"] += 1
@@ -449,7 +452,7 @@ class ReplanningPolicy(_PolicyBase):
         self.stats["event_replans"] += int(event)
         self.last_plan_step, self.warm_agents = k, agents
         self.pending = _Pending(k, k + delay, tracker, warm, live)
-        if self.refine_below is not None and least < self.refine_below:
+        if self.refine_below is not None and least < self.refine_below and not detoured:
             self.stats["replan_thin"] += 1
             self._followups_left = max(self._followups_left, 1)
 
