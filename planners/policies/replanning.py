@@ -103,16 +103,12 @@ class ReplanningPolicy(_PolicyBase):
     it has switched, except on an event, which drops the pending re-plan (it was made
     for the world before the event) and starts a new one at once.
 
-    With a `detour` (:class:`planners.policies.RouteDetour`): the current plan's remaining
-    path with the drones it now sends into an obstacle or a wall rerouted on a grid. Where
-    that remaining path comes closer than `min_plan_clearance` (0 when None) to a collision
-    in the world of the re-plan (an obstacle appeared on it), the detour is built first and
-    flies at once, without the planner, if its clearance is at least `refine_below` (and
-    the floor); a network re-plan would spend its latency first and often cannot leave the
-    corridor it was in. Otherwise the planner runs, and a re-plan whose planned clearance
-    is below the floor is set beside the detour. The clearer of the two goes on to the
-    checks below (counted in ``detours`` when it is the detour); the warm start stays the
-    previous one, since the planner's parameters are those of the route it could not leave.
+    With a `detour` (:class:`planners.policies.RouteDetour`), a re-plan whose planned
+    clearance is below `min_plan_clearance` (0 when None) is set beside a detour: the
+    current plan's remaining path with the drones it now sends into an obstacle or a
+    wall rerouted on a grid. The clearer of the two goes on to the checks below (counted
+    in ``detours`` when it is the detour); the warm start stays the previous one, since
+    the planner's parameters are those of the route it could not leave.
 
     A re-plan that cannot be made (the state overlaps, the planner raises), that the
     planner reports as not converged (``plan.meta.metric("converged")`` False, as IPOPT
@@ -352,20 +348,6 @@ class ReplanningPolicy(_PolicyBase):
         least = clearance_minima(sub, positions, pad_geometry(g, bucket_capacity(g), sub.dim))
         return math.inf if least["min_clearance"] is None else float(least["min_clearance"])
 
-    def _detour_plan(self, sub: Scenario, ref: Any, j: int, live: np.ndarray,
-                     k: int) -> tuple[Plan | None, float]:
-        """The detour of the current plan's remaining path from sample `j`, and its least
-        clearance (None and -inf where it finds no route; the message goes to stats)."""
-        try:
-            alt = self.detour.plan(sub, ref.times[j:] - ref.times[j], ref.positions[j:, live],
-                                   ref.velocities[j:, live])
-        except ValueError as err:  # no route: the re-plan is judged on its own
-            self.stats["failures"].append(f"step {k}: detour: {err}")
-            return None, -math.inf
-        if alt is None:
-            return None, -math.inf
-        return alt, self._least_clearance(sub, np.asarray(alt.positions))
-
     def _warm_up(self, plan: Plan) -> None:
         """Compiles what a re-plan needs before the first episode, not during it.
 
@@ -418,31 +400,27 @@ class ReplanningPolicy(_PolicyBase):
                                        self.scenario.dim)
         warm_before = warm
         try:
+            plan, warm = self.planner.plan(sub, warm)
+            converged = plan.meta.metric("converged") is not False
+            least = (self._least_clearance(sub, np.asarray(plan.positions)) if converged
+                     else -math.inf)
             j = int(np.clip(k_plan - self.tracker.k0, 0, self.tracker.reference.n_steps))
             floor = 0.0 if self.min_plan_clearance is None else self.min_plan_clearance
-            ref = self.tracker.reference
-            detoured, alt = False, None
-            if (self.detour is not None
-                    and self._least_clearance(sub, ref.positions[j:, live]) < floor):
-                # the current plan runs into something: the detour first, at once
-                alt, alt_least = self._detour_plan(sub, ref, j, live, k)
-                clear = max(floor, floor if self.refine_below is None else self.refine_below)
-                if alt_least >= clear:
+            detoured = False
+            if self.detour is not None and least < floor:
+                ref = self.tracker.reference
+                try:
+                    alt = self.detour.plan(sub, ref.times[j:] - ref.times[j],
+                                           ref.positions[j:, live], ref.velocities[j:, live])
+                except ValueError as err:  # no route: the re-plan is judged on its own
+                    alt = None
+                    self.stats["failures"].append(f"step {k}: detour: {err}")
+                alt_least = (-math.inf if alt is None
+                             else self._least_clearance(sub, np.asarray(alt.positions)))
+                if alt_least > least:
                     plan, least, warm, converged = alt, alt_least, warm_before, True
                     detoured = True
-            if not detoured:
-                plan, warm = self.planner.plan(sub, warm)
-                converged = plan.meta.metric("converged") is not False
-                least = (self._least_clearance(sub, np.asarray(plan.positions)) if converged
-                         else -math.inf)
-                if self.detour is not None and least < floor:
-                    if alt is None:
-                        alt, alt_least = self._detour_plan(sub, ref, j, live, k)
-                    if alt_least > least:
-                        plan, least, warm, converged = alt, alt_least, warm_before, True
-                        detoured = True
-            if detoured:
-                self.stats["detours"] += 1
+                    self.stats["detours"] += 1
             if not converged:
                 self.stats["replan_rejected"] += 1
                 raise ValueError(f"re-plan rejected: the planner did not converge (status "

@@ -87,8 +87,6 @@ def test_the_policy_flies_the_detour_where_the_replan_would_collide():
 
     assert plain_policy.stats["detours"] == 0 and clearance(plain.positions).min() < -0.05
     assert policy.stats["event_replans"] == 1 and policy.stats["detours"] == 1
-    # the first plan is blocked, the detour is clear: it flew without a call of the planner
-    assert policy.planner.calls == 0 and plain_policy.planner.calls >= 1
     assert clearance(flown.positions).min() > 0.0
     np.testing.assert_allclose(flown.positions[-1], scenario.goals, atol=5e-3)
     np.testing.assert_allclose(flown.positions[:, 1], plain.positions[:, 1], atol=1e-4)
