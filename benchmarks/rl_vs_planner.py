@@ -275,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                             "rows": rows, "chart": paths["png"]})
         curve_png = os.path.join(os.path.dirname(out_json) or ".",
                                  f"rl_vs_planner{'_quick' if args.quick else ''}_curve_"
-                                 f"{name}.png")
+                                 f"{name}{'_' + args.tag if args.tag else ''}.png")
         _plot_curve(name, curves, plans, rows_by_noise[0] if rows_by_noise else [], curve_png)
         results.append({"scenario": name, "curves": curves, "curve_png": curve_png})
         print(f"  curve: {curve_png}", flush=True)
