@@ -60,7 +60,7 @@ from planners.policies.replanners import (
     make_replanner,
     parse_latency_budget,
 )
-from planners.policies.replanning import ReplanningPolicy
+from planners.policies.replanning import REFINE_BELOW, ReplanningPolicy
 from planners.policies.replay import PlanReplayPolicy
 from planners.policies.tracking import PlanTrackingPolicy
 from tsymp_env.atomic_io import write_json
@@ -244,9 +244,10 @@ def main(argv: list[str] | None = None) -> int:
                         "positions (default) or its own velocities and controls")
     p.add_argument("--followups", type=int, default=0,
                    help="re-plans started right after an event's re-plan flies (default 0)")
-    p.add_argument("--refine-below", type=_refine_below, default=0.005, metavar="M|none",
+    p.add_argument("--refine-below", type=_refine_below, default=REFINE_BELOW,
+                   metavar="M|none",
                    help="a re-plan flown with a planned clearance below M metres is refined "
-                        "at once (ReplanningPolicy(refine_below=...); default 0.005)")
+                        f"at once (ReplanningPolicy(refine_below=...); default {REFINE_BELOW})")
     p.add_argument("--detour", action="store_true",
                    help="re-planning policies fall back on grid-route detours for the drones "
                         "an obstacle blocks (planners.policies.RouteDetour)")

@@ -73,6 +73,10 @@ def restrict_warm_start(planner: Any, warm_start: Any, keep: np.ndarray, n_agent
     return None
 
 
+#: Default `refine_below` of :class:`ReplanningPolicy`: half the re-plan margin, metres.
+REFINE_BELOW = 0.005
+
+
 class ReplanningPolicy(_PolicyBase):
     """Re-solves from the current state over the remaining horizon; tracks in between.
 
@@ -176,7 +180,7 @@ class ReplanningPolicy(_PolicyBase):
 
     def __init__(self, planner: Planner, *, plan: Plan | None = None, env: Any = None,
                  scenario: Scenario | None = None, warm_start: Any = None, every: int = 20,
-                 followups: int = 0, refine_below: float | None = 0.005,
+                 followups: int = 0, refine_below: float | None = REFINE_BELOW,
                  error_threshold: float | None = None, min_remaining_steps: int = 10,
                  min_plan_clearance: float | None = 0.0, latency: str | float = "measured",
                  predict: bool = True, detour: Any = None, dt: float | None = None,
