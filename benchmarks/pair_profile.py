@@ -3,9 +3,11 @@
 For room_swap with M drones it times, after compilation, one jitted evaluation of the
 training loss and its gradient at ``n_times`` sampled times, and one whole Adam step of the
 trainer (``Trainer.step``: the sampling of the times, the loss, its gradient and the
-update), once with the pair penalty over all M(M-1)/2 pairs (the default) and once with
+update), once with the pair penalty over all M(M-1)/2 pairs (the default), once with
 each drone's k nearest neighbours (``TSympOCNetConfig(neighbours=k)``,
-:mod:`planners.tsympocnet.neighbours`). It also times the neighbour search alone, and on
+:mod:`planners.tsympocnet.neighbours`) and once with the neighbour list and a network of
+per-drone blocks (``TSympOCNetConfig(drone_width=w)``, ``--drone-width``, default 4). It
+also times the neighbour search alone, and on
 the roundabout guess that ``fast-large`` fits first (at the ``n_times`` uniform times) it
 reports the list's coverage (the least clearance below which every pair is listed, the
 smallest over the times; the "sum" penalty is exact where it is >= the cut-off) and the
@@ -23,7 +25,8 @@ Usage:
 Writes ``benchmarks/results/pair_profile.json`` (``pair_profile_quick.json`` with --quick).
 ``--plot PNG`` draws, from that file and ``benchmarks/results/scale.json``, the time of one
 Adam step and the total runtime of a whole plan (TSympOCNet, room swap, seed 0, each size's
-newest row) against M on log-log axes, each with its fitted exponent.
+newest row; the default presets, and the rows run with ``--set`` fields of
+``PLOTTED_OVERRIDES``) against M on log-log axes, each with its fitted exponent.
 """
 
 from __future__ import annotations
@@ -42,7 +45,11 @@ RESULTS = os.path.join(ROOT, "benchmarks", "results")
 SCALE_JSON = os.path.join(RESULTS, "scale.json")
 SIZES = (8, 16, 32, 64, 128, 256)
 QUICK_SIZES = (8, 16, 32, 64)
-COLUMNS = ("loss_grad_all", "loss_grad_nb", "adam_all", "adam_nb", "search")
+COLUMNS = ("loss_grad_all", "loss_grad_nb", "loss_grad_blocked", "adam_all", "adam_nb",
+           "adam_blocked", "search")
+# The whole plans of scale.json the plot draws: label -> the config fields set (--set).
+PLOTTED_OVERRIDES = {"default preset": {},
+                     "per-drone blocks w = 4, k = 8": {"drone_width": 4, "neighbours": 8}}
 
 
 def _timed(fn: Any, *args: Any, repeats: int) -> tuple[float, float]:
@@ -60,7 +67,8 @@ def _timed(fn: Any, *args: Any, repeats: int) -> tuple[float, float]:
     return first, statistics.median(times)
 
 
-def profile_size(m: int, preset_name: str, k: int, repeats: int) -> dict[str, Any]:
+def profile_size(m: int, preset_name: str, k: int, repeats: int,
+                 drone_width: int) -> dict[str, Any]:
     """The row of room_swap with `m` drones (times in seconds)."""
     import jax
     import jax.numpy as jnp
@@ -75,17 +83,19 @@ def profile_size(m: int, preset_name: str, k: int, repeats: int) -> dict[str, An
     cfg = preset(preset_name)
     scenario = make_scenario("room_swap", n_agents=m)
     problem = ControlProblem.from_scenario(scenario, **cfg.problem_options())
-    model = tsympocnet_model(problem, cfg)
-    params = model.init(jax.random.PRNGKey(0))
     row: dict[str, Any] = {"n_agents": m, "pairs": m * (m - 1) // 2,
                            "listed_pairs_max": m * min(k, m - 1)}
-    for label, neighbours in (("all", None), ("nb", k)):
-        tr = Trainer(model, problem, cfg.replace(neighbours=neighbours))
+    for label, neighbours, blocks in (("all", None, None), ("nb", k, None),
+                                      ("blocked", k, drone_width)):
+        model = tsympocnet_model(problem, cfg.replace(drone_width=blocks))
+        params = model.init(jax.random.PRNGKey(0))
+        tr = Trainer(model, problem, cfg.replace(neighbours=neighbours, drone_width=blocks))
         eps, l = cfg.schedule()[0]
         data = tr.stage_data(problem, eps, l)
         t = sample_times(jax.random.PRNGKey(1), cfg.n_times, problem.horizon, tr.dtype)
 
-        def loss(p: Any, data: Any = data, t: Any = t, nb: int | None = neighbours) -> Any:
+        def loss(p: Any, data: Any = data, t: Any = t, nb: int | None = neighbours,
+                 model: Any = model) -> Any:
             return physics_loss(model, problem, p, data.latent, t, data.eps, data.l,
                                 cfg.boundary_weight, nb)
 
@@ -136,16 +146,20 @@ def fit_exponent(rows: list[dict[str, Any]], column: str, from_m: int) -> float 
     return float(np.polyfit(m, t, 1)[0])
 
 
-def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet",
-                 seed: int = 0) -> list[dict[str, Any]]:
-    """The room-swap rows of ``scale.json`` for `method` and `seed`: the newest per M, by M.
+def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet", seed: int = 0,
+                 overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
+    """The room-swap rows of ``scale.json`` for `method`, `seed` and the config fields set
+    (`overrides`, none by default): the newest per M, by M.
 
     Rows without a plan (killed runs) are left out; each point keeps M, the runtime, the
     training steps and the preset.
     """
     newest: dict[int, dict[str, Any]] = {}
     for run in runs:  # scale.json appends, so a later row of the same M is newer
+        set_ = run.get("overrides") or ({} if run.get("neighbours") is None
+                                        else {"neighbours": run["neighbours"]})
         if (run.get("method") == method and run.get("seed") == seed
+                and set_ == (overrides or {}) and run.get("status", "done") == "done"
                 and str(run.get("scenario", "")).startswith("room_swap_")
                 and run.get("n_agents") and run.get("steps")):
             newest[int(run["n_agents"])] = {
@@ -154,8 +168,10 @@ def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet",
     return [newest[m] for m in sorted(newest)]
 
 
-def plot_loglog(result: dict[str, Any], points: list[dict[str, Any]], path: str) -> str:
-    """The log-log plot of the step time (`result`) and the total runtime (`points`)."""
+def plot_loglog(result: dict[str, Any], series: dict[str, list[dict[str, Any]]],
+                path: str) -> str:
+    """The log-log plot of the step time (`result`) and the total runtime (`series`: the
+    points of :func:`scale_points` under their labels)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -169,16 +185,24 @@ def plot_loglog(result: dict[str, Any], points: list[dict[str, Any]], path: str)
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10.0, 4.0))
     for column, text in (("adam_all", "all pairs"),
-                         ("adam_nb", f"k = {result['neighbours']} neighbours")):
+                         ("adam_nb", f"k = {result['neighbours']} neighbours"),
+                         ("adam_blocked", f"k = {result['neighbours']} neighbours, per-drone "
+                                          f"blocks w = {result.get('drone_width')}")):
+        if any(column not in r for r in rows):
+            continue
         left.loglog([r["n_agents"] for r in rows], [1e3 * r[column] for r in rows], "o-",
                     label=label(text, rows, column))
     left.set(xlabel="drones M", ylabel="one Adam step (ms)",
              title=f"step time, {result['n_times']} time samples, {result['device']}")
-    right.loglog([p["n_agents"] for p in points], [p["runtime_s"] for p in points], "o-",
-                 color="C2", label=label("TSympOCNet, default preset", points, "runtime_s"))
-    for p in points:
-        right.annotate(f"{p['preset']}\n{p['steps']} steps", (p["n_agents"], p["runtime_s"]),
-                       textcoords="offset points", xytext=(4, -18), fontsize=7)
+    for color, (text, points) in zip(("C2", "C3", "C4"), series.items()):
+        if not points:
+            continue
+        right.loglog([p["n_agents"] for p in points], [p["runtime_s"] for p in points], "o-",
+                     color=color, label=label(f"TSympOCNet, {text}", points, "runtime_s"))
+        for p in points:
+            right.annotate(f"{p['preset']}\n{p['steps']} steps",
+                           (p["n_agents"], p["runtime_s"]), textcoords="offset points",
+                           xytext=(4, -18), fontsize=7, color=color)
     right.set(xlabel="drones M", ylabel="whole plan (s)",
               title="total runtime, room swap, seed 0 (scale.json)")
     for ax in (left, right):
@@ -196,18 +220,20 @@ def format_table(result: dict[str, Any]) -> str:
     lines = [f"room_swap, preset {result['preset']}, {result['n_times']} time samples, "
              f"k = {result['neighbours']} neighbours, {result['device']}; median of "
              f"{result['repeats']} calls after compilation, ms",
-             "| M | pairs | loss+grad, all pairs | loss+grad, neighbours | Adam step, all pairs "
-             "| Adam step, neighbours | search | speed-up (Adam) | guess: coverage | "
+             "| M | pairs | loss+grad, all pairs | loss+grad, neighbours | loss+grad, "
+             "neighbours + blocks | Adam step, all pairs | Adam step, neighbours | Adam step, "
+             "neighbours + blocks | search | speed-up (Adam) | guess: coverage | "
              "guess: k needed |",
-             "|" + "---|" * 10]
+             "|" + "---|" * 12]
     for r in rows:
-        ms = [f"{1e3 * r[c]:.1f}" for c in COLUMNS]
+        ms = [f"{1e3 * r[c]:.1f}" if c in r else "-" for c in COLUMNS]
         lines.append(f"| {r['n_agents']} | {r['pairs']} | {' | '.join(ms)} | "
                      f"{r['adam_all'] / r['adam_nb']:.2f} | {r['coverage_guess']:.3g} | "
                      f"{r['k_needed_guess']} |")
     fits = result["exponents"]
     lines.append(f"| exponent (M >= {result['fit_from']}) | | "
-                 + " | ".join("-" if fits[c] is None else f"{fits[c]:.2f}" for c in COLUMNS)
+                 + " | ".join("-" if fits.get(c) is None else f"{fits[c]:.2f}"
+                              for c in COLUMNS)
                  + " | | | |")
     return "\n".join(lines)
 
@@ -219,6 +245,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sizes", default=",".join(map(str, SIZES)),
                         help="numbers of drones (room_swap sizes)")
     parser.add_argument("--neighbours", type=int, default=8, help="k of the neighbour list")
+    parser.add_argument("--drone-width", type=int, default=4,
+                        help="rows per drone of the per-drone blocks (TSympOCNetConfig."
+                             "drone_width) of the third variant")
     parser.add_argument("--preset", default="fast-large")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls per column")
     parser.add_argument("--fit-from", type=int, default=32, help="smallest M of the fit")
@@ -238,12 +267,14 @@ def main(argv: list[str] | None = None) -> int:
         print(format_table(result))
         if args.plot:
             with open(SCALE_JSON, encoding="utf-8") as f:
-                points = scale_points(json.load(f)["runs"])
-            print(f"wrote {plot_loglog(result, points, args.plot)}")
+                runs = json.load(f)["runs"]
+            series = {text: scale_points(runs, overrides=fields)
+                      for text, fields in PLOTTED_OVERRIDES.items()}
+            print(f"wrote {plot_loglog(result, series, args.plot)}")
         return 0
-    if args.neighbours < 1 or args.repeats < 1:
-        raise SystemExit(f"--neighbours and --repeats must be >= 1, got {args.neighbours} "
-                         f"and {args.repeats}")
+    if min(args.neighbours, args.repeats, args.drone_width) < 1:
+        raise SystemExit(f"--neighbours, --repeats and --drone-width must be >= 1, got "
+                         f"{args.neighbours}, {args.repeats} and {args.drone_width}")
     sizes = list(QUICK_SIZES) if args.quick else [int(s) for s in args.sizes.split(",")]
     repeats = 2 if args.quick else args.repeats
     os.environ["JAX_PLATFORMS"] = "cuda" if args.device == "gpu" else "cpu"
@@ -255,6 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     device = jax.devices()[0]
     result: dict[str, Any] = {
         "benchmark": "pair_profile", "preset": args.preset, "neighbours": args.neighbours,
+        "drone_width": args.drone_width,
         "n_times": preset(args.preset).n_times, "repeats": repeats,
         "fit_from": args.fit_from, "jax": jax.__version__,
         "device": f"{device.platform} ({device.device_kind}), {os.cpu_count()} CPU cores",
@@ -262,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     for m in sizes:
         load = os.getloadavg()[0]
         print(f"M = {m} (load {load:.1f}) ...", flush=True)
-        row = profile_size(m, args.preset, args.neighbours, repeats)
+        row = profile_size(m, args.preset, args.neighbours, repeats, args.drone_width)
         row["load_before"], row["load_after"] = load, os.getloadavg()[0]
         result["rows"].append(row)
         result["exponents"] = {c: fit_exponent(result["rows"], c, args.fit_from)

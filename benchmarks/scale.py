@@ -13,12 +13,16 @@ Usage:
     python benchmarks/scale.py --methods tsympocnet,pinn --scenarios room_swap_8 --seeds 0,1,2
     python benchmarks/scale.py --table            # print the stored table only
     python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --neighbours 8
+    python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 \
+        --set '{"drone_width": 4, "neighbours": 8}'
     python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --device gpu
 
 ``--neighbours K`` runs the network methods with the pair penalty on each drone's K nearest
-drones (``TSympOCNetConfig.neighbours``; the preset's other settings unchanged); ``--device
-gpu`` runs every plan on the GPU (JAX with CUDA, ``pip install "jax[cuda12]"``), ``cpu`` (the
-default) on the CPU. Rows are keyed by method, scenario, seed, K and device.
+drones (``TSympOCNetConfig.neighbours``; the preset's other settings unchanged); ``--set
+JSON`` sets any config fields over the preset the same way (``--neighbours K`` is ``--set
+'{"neighbours": K}'``); ``--device gpu`` runs every plan on the GPU (JAX with CUDA, ``pip
+install "jax[cuda12]"``), ``cpu`` (the default) on the CPU. Rows are keyed by method,
+scenario, seed, the fields set and device.
 
 Columns: cost (published-style), cost_true, ratio = cost_true / straight-line bound
 (sum over drones of 6|w_T - w_0|^2 / T^3, a true integral: 0.072, 0.132, 0.1997, 0.4267
@@ -46,7 +50,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_OUT = os.path.join(ROOT, "benchmarks", "results", "scale.json")
 SCENARIOS = ("room_swap_8", "room_swap_16", "room_swap_32", "room_swap_64", "room_swap_128",
              "room_swap_256", "maze", "swarm3d")
-NETWORK_METHODS = ("tsympocnet", "pinn")  # the methods `--neighbours` applies to
+NETWORK_METHODS = ("tsympocnet", "pinn")  # the methods `--neighbours` / `--set` apply to
 DEVICES = {"cpu": "cpu", "gpu": "cuda"}  # --device -> JAX_PLATFORMS
 # Variants of a registered method: (registry name, its options).
 VARIANTS = {"ipopt-slots": ("ipopt", {"guess": "slots"})}  # IPOPT from the slot guess
@@ -59,19 +63,19 @@ TARGETS = {"room_swap_8": (0.072, 120), "room_swap_16": (0.145, 150),
 
 
 def planner_of(method: str, seed: int, time_limit: float, preset: str | None,
-               neighbours: int | None = None, scenario: Any = None) -> Any:
+               overrides: dict[str, Any] | None = None, scenario: Any = None) -> Any:
     """The registry's planner behind a benchmark method name (a registered name or variant).
 
-    With `neighbours` (network methods only), the config is `preset` (else the scenario's
-    default preset) with ``neighbours`` set.
+    With `overrides` (config fields; network methods only), the config is `preset` (else
+    the scenario's default preset) with those fields set.
     """
     from planners.registry import make_planner
 
     base, options = VARIANTS.get(method, (method, {}))
     if base == "ipopt":
         return make_planner(base, seed=seed, time_limit=time_limit, **options)
-    if neighbours is not None:
-        config = _preset_config(preset_name(preset, scenario), neighbours)
+    if overrides:
+        config = _preset_config(preset_name(preset, scenario), overrides)
         return make_planner(base, config=config, seed=seed, **options)
     return make_planner(base, preset=preset, seed=seed, **options)
 
@@ -83,10 +87,24 @@ def preset_name(preset: str | None, scenario: Any) -> str:
     return preset if preset is not None else default_preset(scenario)
 
 
-def _preset_config(name: str, neighbours: int) -> Any:
+def _preset_config(name: str, overrides: dict[str, Any]) -> Any:
+    from planners.tsympocnet.config import TSympOCNetConfig
     from planners.tsympocnet.presets import preset
 
-    return preset(name).replace(neighbours=neighbours)
+    return TSympOCNetConfig.from_dict(overrides, source="--set", base=preset(name))
+
+
+def overrides_of(row: dict[str, Any]) -> dict[str, Any]:
+    """The config fields a row's run set (older rows only name ``neighbours``)."""
+    if row.get("overrides") is not None:
+        return row["overrides"]
+    return {} if row.get("neighbours") is None else {"neighbours": row["neighbours"]}
+
+
+def _suffix(overrides: dict[str, Any]) -> str:
+    """A file-name suffix of the fields set: ``_k8`` for neighbours 8, ``_drone_width4``."""
+    return "".join(f"_k{v}" if k == "neighbours" else f"_{k}{v}"
+                   for k, v in sorted(overrides.items()))
 
 
 def make(name: str) -> Any:
@@ -106,7 +124,7 @@ def straight_line_bound(scenario: Any) -> float:
 
 def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
             preset: str | None, plans_dir: str | None = None,
-            neighbours: int | None = None) -> dict[str, Any]:
+            overrides: dict[str, Any] | None = None) -> dict[str, Any]:
     """Runs one plan in this process and returns its row (called in the subprocess).
 
     With `plans_dir`, the plan is saved there as ``<method>_<scenario>_<seed>.npz`` with
@@ -115,18 +133,18 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
     import jax
 
     scenario = make(scenario_name)
-    if neighbours is not None:
+    overrides = overrides or {}
+    if overrides:
         preset = preset_name(preset, scenario)
     started = time.perf_counter()
-    plan, _ = planner_of(method, seed, time_limit, preset, neighbours, scenario).plan(scenario)
+    plan, _ = planner_of(method, seed, time_limit, preset, overrides, scenario).plan(scenario)
     wall = time.perf_counter() - started
     if plans_dir:
         from planners.plan import save_plan
         from tsymp_env.render import save_trajectory_gif
 
         os.makedirs(plans_dir, exist_ok=True)
-        suffix = "" if neighbours is None else f"_k{neighbours}"
-        stem = os.path.join(plans_dir, f"{method}_{scenario_name}_{seed}{suffix}")
+        stem = os.path.join(plans_dir, f"{method}_{scenario_name}_{seed}{_suffix(overrides)}")
         save_plan(plan, stem + ".npz")
         save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
                             max_frames=60, size=320)
@@ -141,14 +159,15 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
             "runtime_s": float(meta.metric("runtime_s", wall)), "wall_s": wall,
             "steps": meta.metric("iterations", meta.metric("steps")),
             "status": str(meta.metric("status", "done")), "converged": meta.metric("converged"),
-            "neighbours": neighbours, "device": jax.devices()[0].platform,
+            "neighbours": overrides.get("neighbours"), "overrides": overrides,
+            "device": jax.devices()[0].platform,
             "device_kind": jax.devices()[0].device_kind}
 
 
 def _key(row: dict[str, Any]) -> tuple[Any, ...]:
-    """A row's key: method, scenario, seed, neighbours and device (older rows: cpu)."""
-    return (row["method"], row["scenario"], row["seed"], row.get("neighbours"),
-            row.get("device", "cpu"))
+    """A row's key: method, scenario, seed, fields set and device (older rows: cpu)."""
+    return (row["method"], row["scenario"], row["seed"],
+            json.dumps(overrides_of(row), sort_keys=True), row.get("device", "cpu"))
 
 
 def _env(device: str) -> dict[str, str]:
@@ -171,15 +190,17 @@ def check_device(device: str) -> None:
 
 def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,
                  preset: str | None, slack: float, plans_dir: str | None = None,
-                 neighbours: int | None = None, device: str = "cpu") -> dict[str, Any]:
+                 overrides: dict[str, Any] | None = None, device: str = "cpu"
+                 ) -> dict[str, Any]:
     """`run_one` in a subprocess on `device`, killed after `time_limit` + `slack` seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "row.json")
         cmd = [sys.executable, os.path.abspath(__file__), "--_worker", out, method,
                scenario_name, str(seed), str(time_limit), preset or "", plans_dir or "",
-               "" if neighbours is None else str(neighbours)]
+               json.dumps(overrides or {})]
         failed = {"method": method, "scenario": scenario_name, "seed": seed,
-                  "preset": preset, "neighbours": neighbours, "device": device}
+                  "preset": preset, "neighbours": (overrides or {}).get("neighbours"),
+                  "overrides": overrides or {}, "device": device}
         started = time.perf_counter()
         try:
             proc = subprocess.run(cmd, env=_env(device), timeout=time_limit + slack, cwd=ROOT,
@@ -212,9 +233,11 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             and r.get("bound") else None
         obst = r.get("min_obstacle_clearance")
         wall = r.get("min_wall_clearance")
-        notes = [n for n in (r.get("preset"),
-                             None if r.get("neighbours") is None else f"k = {r['neighbours']}",
-                             None if r.get("device", "cpu") == "cpu" else r["device"]) if n]
+        notes = [r.get("preset")] + [
+            f"k = {v}" if k == "neighbours" else f"{k} = {v}"
+            for k, v in sorted(overrides_of(r).items())]
+        notes = [n for n in notes + [None if r.get("device", "cpu") == "cpu" else r["device"]]
+                 if n]
         method = f"{r['method']} ({', '.join(notes)})" if notes else r["method"]
         lines.append(
             f"| {r['scenario']} | {method} | {r['seed']} | {_fmt(r.get('cost'), '.4f')} | "
@@ -247,12 +270,41 @@ def _csv(text: str, allowed: tuple[str, ...] | None, key: str) -> list[str]:
     return items
 
 
+def parse_overrides(text: str | None, neighbours: int | None) -> dict[str, Any]:
+    """The config fields of ``--set`` (a JSON object) and ``--neighbours``, checked.
+
+    Raises:
+        SystemExit: On JSON that is not an object, an unknown field or a bad value (the
+            message names it), or --neighbours < 1.
+    """
+    from planners.tsympocnet.config import TSympOCNetConfig
+
+    overrides: dict[str, Any] = {}
+    if text is not None:
+        try:
+            overrides = json.loads(text)
+        except json.JSONDecodeError as err:
+            raise SystemExit(f"--set must be a JSON object of config fields, got {text!r}: "
+                             f"{err}") from err
+        if not isinstance(overrides, dict):
+            raise SystemExit(f"--set must be a JSON object of config fields, got {text!r}")
+    if neighbours is not None:
+        if neighbours < 1:
+            raise SystemExit(f"--neighbours must be an int >= 1, got {neighbours}")
+        overrides["neighbours"] = neighbours
+    try:
+        TSympOCNetConfig.from_dict(overrides, source="--set")
+    except (TypeError, ValueError) as err:
+        raise SystemExit(str(err)) from err
+    return overrides
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--_worker":
-        out, method, scenario, seed, limit, preset, plans_dir, neighbours = argv[1:9]
+        out, method, scenario, seed, limit, preset, plans_dir, overrides = argv[1:9]
         row = run_one(method, scenario, int(seed), float(limit), preset or None,
-                      plans_dir or None, int(neighbours) if neighbours else None)
+                      plans_dir or None, json.loads(overrides))
         with open(out, "w", encoding="utf-8") as f:
             json.dump(row, f)
         return 0
@@ -272,7 +324,10 @@ def main(argv: list[str] | None = None) -> int:
                         help="save every plan (.npz) and its animation (.gif) there")
     parser.add_argument("--neighbours", type=int, default=None, metavar="K",
                         help="network methods: the pair penalty on each drone's K nearest "
-                             "drones (default: every pair)")
+                             "drones (default: every pair); same as --set '{\"neighbours\": K}'")
+    parser.add_argument("--set", default=None, metavar="JSON", dest="overrides",
+                        help="network methods: config fields over the preset, e.g. "
+                             "'{\"drone_width\": 4, \"neighbours\": 8}'")
     parser.add_argument("--device", choices=sorted(DEVICES), default="cpu",
                         help="where JAX runs the plans (gpu needs JAX with CUDA)")
     parser.add_argument("--table", action="store_true", help="print the stored table only")
@@ -287,13 +342,12 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = _csv(args.scenarios, SCENARIOS, "scenarios")
         seeds = [int(s) for s in _csv(args.seeds, None, "seeds")]
         limit = args.time_limit
-    if args.neighbours is not None:
-        if args.neighbours < 1:
-            raise SystemExit(f"--neighbours must be an int >= 1, got {args.neighbours}")
+    overrides = parse_overrides(args.overrides, args.neighbours)
+    if overrides:
         other = [m for m in methods if m not in NETWORK_METHODS]
         if other:
-            raise SystemExit(f"--neighbours applies to {list(NETWORK_METHODS)} only, got "
-                             f"{other}")
+            raise SystemExit(f"--neighbours and --set apply to {list(NETWORK_METHODS)} only, "
+                             f"got {other}")
     check_device(args.device)
     rows = _load(args.out)
     for scenario in scenarios:
@@ -303,13 +357,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"running {method} on {scenario} (seed {seed}, limit {limit:.0f} s, "
                       f"{args.device}, load {load:.1f}) ...", flush=True)
                 row = run_isolated(method, scenario, seed, limit, args.preset, args.slack,
-                                   args.plans_dir, args.neighbours, args.device)
+                                   args.plans_dir, overrides, args.device)
                 row["load_before"], row["load_after"] = load, os.getloadavg()[0]
                 rows = [r for r in _load(args.out) if _key(r) != _key(row)] + [row]
                 _save(args.out, rows)
                 print(format_table([row]).splitlines()[-1], flush=True)
     print(format_table([r for r in rows if r["scenario"] in scenarios
-                        and r["method"] in methods and r.get("neighbours") == args.neighbours
+                        and r["method"] in methods and overrides_of(r) == overrides
                         and r.get("device", "cpu") == args.device]))
     return 0
 

@@ -40,7 +40,9 @@ def restrict_params(params: network.TLSympNetParams, keep: Any, n_agents: int,
 
     Drops the columns of K that act on the removed drones' positions and velocities
     (the global layout (positions, velocities), agent-major); the rows of K, b and the
-    time MLPs are shared by all drones and stay.
+    time MLPs are shared by all drones and stay. With per-drone blocks
+    (``TSympOCNetConfig.drone_width``) the removed drones' blocks go, with their rows of
+    b and their outputs of the time MLPs.
 
     Args:
         params: Parameters of a network of `n_agents` drones.
@@ -54,6 +56,18 @@ def restrict_params(params: network.TLSympNetParams, keep: Any, n_agents: int,
     """
     keep = np.asarray(keep, dtype=int).reshape(-1)
     n = 2 * n_agents * dim
+    if network.is_blocked(params):
+        if params.K.shape[1] != n_agents or params.K.shape[3:] != (2, dim):
+            raise ValueError(f"`params` have blocks of shape {params.K.shape[1:]}, expected "
+                             f"({n_agents}, w, 2, {dim}) for M = {n_agents}")
+        if keep.size and (keep.min() < 0 or keep.max() >= n_agents):
+            raise ValueError(f"`keep` must index drones 0..{n_agents - 1}, got {keep.tolist()}")
+        w = params.K.shape[2]
+        rows = (keep[:, None] * w + np.arange(w)[None, :]).ravel()
+        weights, biases = params.mlp
+        mlp = params.mlp._replace(weights=weights[:-1] + (weights[-1][..., rows],),
+                                  biases=biases[:-1] + (biases[-1][..., rows],))
+        return params._replace(K=params.K[:, keep], b=params.b[:, keep], mlp=mlp)
     if params.K.shape[-1] != n:
         raise ValueError(f"`params` act on {params.K.shape[-1]} coordinates, expected 2 M dim "
                          f"= {n} for M = {n_agents}")
@@ -233,7 +247,9 @@ class TSympOCNetReplanner:
             return network.init_tl_sympnet(jax.random.PRNGKey(self.seed), n,
                                            n_modules=c.n_modules, width=c.network_width(n),
                                            hidden=c.mlp_hidden(n),
-                                           hidden_layers=c.hidden_layers, dtype=c.dtype)
+                                           hidden_layers=c.hidden_layers, dtype=c.dtype,
+                                           drone_width=c.drone_width,
+                                           layout=(n_agents, self.scenario.dim))
 
     def restrict_warm_start(self, warm_start: Any, keep: Any, n_agents: int) -> Any:
         """The warm start of the same network on the drones `keep` of `n_agents`."""
@@ -265,8 +281,9 @@ class TSympOCNetReplanner:
         self._grow(scenario)
         with self._precision():
             params = self.initial_params(m) if warm_start is None else warm_start
-            if params.K.shape[-1] != 2 * m * d:
-                raise ValueError(f"`warm_start` acts on {params.K.shape[-1]} coordinates, the "
+            if network.state_size(params) != 2 * m * d:
+                raise ValueError(f"`warm_start` acts on {network.state_size(params)} "
+                                 f"coordinates, the "
                                  f"scenario has {m} drones (2 M dim = {2 * m * d}); restrict it "
                                  "with restrict_warm_start")
             program = self.program(m)

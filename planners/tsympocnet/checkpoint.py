@@ -156,9 +156,17 @@ def params_from_arrays(arrays: dict[str, np.ndarray], source: str = "params") ->
         if a.dtype.kind != "f" or not np.all(np.isfinite(a)):
             raise fail(f"`{name}` must be a finite float array, got dtype {a.dtype}")
     K, b = arrays[f"{p}K"], arrays[f"{p}b"]
-    if K.ndim != 3 or b.shape != K.shape[:2]:
-        raise fail(f"`{p}K` must have shape (modules, l, n) and `{p}b` (modules, l), got "
-                   f"{K.shape} and {b.shape}")
+    if K.ndim == 5:  # per-drone blocks (modules, M, w, blocks, dim)
+        if b.shape != K.shape[:3]:
+            raise fail(f"`{p}K` with per-drone blocks has shape (modules, M, w, blocks, dim) "
+                       f"= {K.shape}, so `{p}b` must have shape {K.shape[:3]}, got {b.shape}")
+        rows = K.shape[1] * K.shape[2]
+    elif K.ndim != 3 or b.shape != K.shape[:2]:
+        raise fail(f"`{p}K` must have shape (modules, l, n) (or (modules, M, w, blocks, dim) "
+                   f"with per-drone blocks) and `{p}b` (modules, l), got {K.shape} and "
+                   f"{b.shape}")
+    else:
+        rows = K.shape[1]
     weights = [arrays[f"{p}mlp.weights.{i}"] for i in range(layers)]
     biases = [arrays[f"{p}mlp.biases.{i}"] for i in range(layers)]
     size = 1
@@ -168,8 +176,8 @@ def params_from_arrays(arrays: dict[str, np.ndarray], source: str = "params") ->
             raise fail(f"layer {i} of the time MLPs has weights {w.shape} and biases "
                        f"{bias.shape}; expected ({K.shape[0]}, {size}, S) and ({K.shape[0]}, S)")
         size = w.shape[2]
-    if size != K.shape[1]:
-        raise fail(f"the time MLPs end with {size} outputs, `{p}K` has l = {K.shape[1]} rows")
+    if size != rows:
+        raise fail(f"the time MLPs end with {size} outputs, `{p}K` has l = {rows} rows")
     as_jax = jax.numpy.asarray
     return TLSympNetParams(K=as_jax(K), b=as_jax(b),
                            mlp=MLPParams(tuple(as_jax(w) for w in weights),

@@ -53,7 +53,12 @@ class TSympOCNetConfig:
     Args:
         n_modules: Number of TL-SympNet modules (alternating up, low; up first).
         width: Rows l of each module's K; None means the state dimension n (= 4 M in
-            2-D, as published for the room swap).
+            2-D, as published for the room swap). Not used with `drone_width`.
+        drone_width: None (published) lets every row of K act on every state entry, so a
+            module costs O(l n) = O(M^2) per time; w >= 1 makes K block-diagonal by
+            drone, w rows per drone acting on its own positions and velocities (and the
+            time MLPs end with M w outputs), so a module costs O(M w)
+            (:mod:`planners.tsympocnet.network`; the PINN baseline ignores it).
         hidden: Width S of the time MLPs; None means max(100, n) (as published).
         hidden_layers: Hidden layers of each time MLP (2 as published).
         activation: Activation of the time MLPs: one of swish, tanh, sigmoid, gelu,
@@ -105,6 +110,7 @@ class TSympOCNetConfig:
 
     n_modules: int = 4
     width: int | None = None
+    drone_width: int | None = None
     hidden: int | None = None
     hidden_layers: int = 2
     activation: str = "swish"
@@ -135,7 +141,7 @@ class TSympOCNetConfig:
 
     def __post_init__(self) -> None:
         _int(self, "n_modules")
-        for name in ("width", "hidden", "pinn_width"):
+        for name in ("width", "drone_width", "hidden", "pinn_width"):
             if getattr(self, name) is not None:
                 _int(self, name)
         _int(self, "hidden_layers")
@@ -168,6 +174,10 @@ class TSympOCNetConfig:
             if self.stop_rtol >= 1:
                 raise ValueError(f"`stop_rtol` must be None or in (0, 1), got "
                                  f"{self.stop_rtol!r}")
+        if self.drone_width is not None and self.width is not None:
+            raise ValueError(f"`width` ({self.width!r}) and `drone_width` "
+                             f"({self.drone_width!r}) cannot both be set: `width` is the rows "
+                             f"of a full K, `drone_width` the rows per drone of a blocked one")
         if self.initial_guess != "latent" and self.warmup:
             raise ValueError(f"`warmup=True` cannot be combined with `initial_guess="
                              f"{self.initial_guess!r}` (the guess replaces the warm-up's "

@@ -117,7 +117,9 @@ def tsympocnet_model(problem: ControlProblem, config: TSympOCNetConfig) -> Model
         return network.init_tl_sympnet(key, n, n_modules=config.n_modules,
                                        width=config.network_width(n),
                                        hidden=config.mlp_hidden(n),
-                                       hidden_layers=config.hidden_layers, dtype=dtype)
+                                       hidden_layers=config.hidden_layers, dtype=dtype,
+                                       drone_width=config.drone_width,
+                                       layout=(problem.n_agents, problem.dim))
 
     def trajectory(params: Any, latent: LatentTrajectory, t: jax.Array) -> Trajectory:
         return tsympocnet_trajectory(params, latent, t, problem.horizon, config.activation)

@@ -15,6 +15,14 @@ the MLP), and the 0.01 scales are the code's.
 
 Parameters are a :class:`TLSympNetParams` pytree with every module stacked on a
 leading axis, so all time MLPs run as one batched product.
+
+Per-drone blocks (``TSympOCNetConfig.drone_width``, not published): K may instead be
+block-diagonal by drone, w rows for each drone acting on that drone's own positions and
+velocities only, stored as shape (m, M, w, blocks, dim) against the state's layout
+(blocks = 2 for (positions, velocities), 1 for the first-order warm-up). The module is
+the same shear K^T diag(s) K with a K that has zeros outside the blocks, so it is
+symplectic and boundary-preserving alike; a module costs O(M w) per time instead of
+O(l n) = O(M^2), and the time MLPs end with M w outputs (w coefficients per drone).
 """
 
 from __future__ import annotations
@@ -28,8 +36,8 @@ import jax.numpy as jnp
 from tsymp_env.checks import check_choice
 
 __all__ = ["MLPParams", "TLSympNetParams", "activation_fn", "apply", "apply_inverse",
-           "init_mlp", "init_tl_sympnet", "mlp", "module_coefficients", "module_kind",
-           "param_count", "apply_module"]
+           "apply_module", "init_mlp", "init_tl_sympnet", "is_blocked", "mlp",
+           "module_coefficients", "module_kind", "param_count", "state_size"]
 
 _SCALE = 0.01
 
@@ -45,9 +53,9 @@ class TLSympNetParams(NamedTuple):
     """Parameters of a TL-SympNet with `m` modules.
 
     Attributes:
-        K: Shape (m, l, n).
-        b: Shape (m, l).
-        mlp: The m time MLPs, stacked.
+        K: Shape (m, l, n); with per-drone blocks (m, M, w, blocks, dim), l = M w.
+        b: Shape (m, l); with per-drone blocks (m, M, w).
+        mlp: The m time MLPs, stacked (l outputs each).
     """
 
     K: jax.Array
@@ -94,24 +102,42 @@ def mlp(params: MLPParams, inputs: jax.Array, activation: str) -> jax.Array:
 
 def init_tl_sympnet(key: jax.Array, n: int, *, n_modules: int = 4, width: int | None = None,
                     hidden: int = 100, hidden_layers: int = 2,
-                    dtype: jnp.dtype | str = jnp.float32) -> TLSympNetParams:
+                    dtype: jnp.dtype | str = jnp.float32, drone_width: int | None = None,
+                    layout: tuple[int, int] | None = None) -> TLSympNetParams:
     """Published initialisation: K ~ 0.01 N(0, 1), b = 0, Glorot-normal time MLPs.
 
     Args:
         key: PRNG key.
         n: State dimension (x and p each have n entries).
         n_modules: Number of modules m.
-        width: Rows l of K (default n).
+        width: Rows l of K (default n); not used with `drone_width`.
         hidden: Hidden width S of the time MLPs.
         hidden_layers: Hidden layers of the time MLPs.
         dtype: Parameter dtype.
+        drone_width: None (published: K couples every entry) or w: per-drone blocks of
+            w rows (see the module docstring).
+        layout: (n_agents, dim), needed with `drone_width`: n must be a multiple of
+            n_agents dim (blocks = n / (n_agents dim) of (..., n_agents, dim) entries).
+
+    Raises:
+        ValueError: If `drone_width` is given without a `layout` that divides n.
     """
-    l = n if width is None else width
     k_key, m_key = jax.random.split(key)
-    K = _SCALE * jax.random.normal(k_key, (n_modules, l, n), dtype)
+    if drone_width is None:
+        l = n if width is None else width
+        K = _SCALE * jax.random.normal(k_key, (n_modules, l, n), dtype)
+        b = jnp.zeros((n_modules, l), dtype)
+    else:
+        if layout is None or n % (layout[0] * layout[1]):
+            raise ValueError(f"`drone_width` needs `layout` = (n_agents, dim) dividing n = {n}, "
+                             f"got {layout!r}")
+        agents, dim = layout
+        l = agents * drone_width
+        K = _SCALE * jax.random.normal(
+            k_key, (n_modules, agents, drone_width, n // (agents * dim), dim), dtype)
+        b = jnp.zeros((n_modules, agents, drone_width), dtype)
     sizes = (1,) + (hidden,) * hidden_layers + (l,)
-    return TLSympNetParams(K=K, b=jnp.zeros((n_modules, l), dtype),
-                           mlp=init_mlp(m_key, sizes, n_modules, dtype))
+    return TLSympNetParams(K=K, b=b, mlp=init_mlp(m_key, sizes, n_modules, dtype))
 
 
 def module_kind(i: int) -> str:
@@ -129,12 +155,36 @@ def module_coefficients(params: TLSympNetParams, t: jax.Array, horizon: float,
     return jnp.where(up, tau * (1.0 - tau) * raw, raw)
 
 
+def is_blocked(params: TLSympNetParams) -> bool:
+    """Whether K has per-drone blocks (shape (m, M, w, blocks, dim))."""
+    return params.K.ndim == 5
+
+
+def state_size(params: TLSympNetParams) -> int:
+    """n, the number of entries of x (and of p) the network acts on."""
+    if is_blocked(params):
+        agents, _, blocks, dim = params.K.shape[1:]
+        return agents * blocks * dim
+    return params.K.shape[-1]
+
+
+def _shear(K: jax.Array, b: jax.Array, s: jax.Array, v: jax.Array) -> jax.Array:
+    """K^T((K v + b) * s) for a batch v (..., n); K (l, n) or blocks (M, w, blocks, dim)."""
+    if K.ndim == 2:
+        return ((v @ K.T + b) * s) @ K
+    agents, w, blocks, dim = K.shape
+    lead = v.shape[:-1]
+    h = jnp.einsum("...bai,awbi->...aw", v.reshape(*lead, blocks, agents, dim), K) + b
+    h = h * s.reshape(*lead, agents, w)
+    return jnp.einsum("...aw,awbi->...bai", h, K).reshape(v.shape)
+
+
 def apply_module(K: jax.Array, b: jax.Array, s: jax.Array, kind: str, x: jax.Array,
                  p: jax.Array, sign: float = 1.0) -> tuple[jax.Array, jax.Array]:
     """One module (or its inverse with sign = -1) on a batch: x, p (N, n), s (N, l)."""
     if kind == "up":
-        return x + sign * ((p @ K.T + b) * s) @ K, p
-    return x, p + sign * ((x @ K.T + b) * s) @ K
+        return x + sign * _shear(K, b, s, p), p
+    return x, p + sign * _shear(K, b, s, x)
 
 
 def apply(params: TLSympNetParams, y: jax.Array, q: jax.Array, t: jax.Array, horizon: float,

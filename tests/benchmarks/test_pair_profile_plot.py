@@ -43,12 +43,24 @@ def test_scale_points_keep_the_newest_plan_of_each_size() -> None:
         (8, 40.0, "fast"), (64, 300.0, "fast-large")]
 
 
+def test_scale_points_keep_runs_with_other_config_fields_apart() -> None:
+    blocked = {"drone_width": 4, "neighbours": 8}
+    runs = [_run(64, 500.0), _run(64, 90.0, overrides=blocked), _run(64, 200.0, neighbours=8),
+            _run(128, 400.0, overrides=blocked), _run(128, 999.0, overrides={})]
+    assert [p["runtime_s"] for p in pp.scale_points(runs)] == [500.0, 999.0]
+    assert [p["runtime_s"] for p in pp.scale_points(runs, overrides=blocked)] == [90.0, 400.0]
+    # a row from before --set names its neighbour list only
+    assert [p["runtime_s"] for p in pp.scale_points(runs, overrides={"neighbours": 8})] == [
+        200.0]
+
+
 def test_plot_loglog_writes_a_png(tmp_path: Any) -> None:
     result = {"rows": _rows(1.5), "fit_from": 32, "neighbours": 8, "n_times": 200,
               "device": "cpu"}
     points = [{"n_agents": m, "runtime_s": 0.5 * m ** 1.2, "steps": 6000, "preset": "fast"}
               for m in (8, 16, 32, 64)]
-    path = pp.plot_loglog(result, points, str(tmp_path / "loglog.png"))
+    path = pp.plot_loglog(result, {"default preset": points, "blocks": points[:2], "none": []},
+                          str(tmp_path / "loglog.png"))
     with open(path, "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
     assert math.isclose(pp.fit_exponent(points, "runtime_s", 32), 1.2)

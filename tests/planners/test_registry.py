@@ -131,6 +131,24 @@ def test_scale_variant_is_an_option_of_the_ipopt_entry():
     assert (network.method, network.options.preset, network.options.seed) == ("pinn", "fast", 1)
 
 
+def test_scale_set_overrides_the_preset_and_keys_the_row():
+    scale = load_script("benchmarks/scale.py")
+    overrides = scale.parse_overrides('{"drone_width": 4}', 8)
+    assert overrides == {"drone_width": 4, "neighbours": 8}
+    scenario = scale.make("room_swap_64")
+    config = scale.planner_of("tsympocnet", 0, 60.0, None, overrides, scenario).options.config
+    assert (config.drone_width, config.neighbours, config.initial_guess) == (4, 8, "roundabout")
+    row = {"method": "tsympocnet", "scenario": "room_swap_64", "seed": 0}
+    old = {**row, "neighbours": 8}  # a row from before --set keys like --neighbours 8
+    assert scale._key(old) == scale._key({**row, "overrides": {"neighbours": 8}})
+    assert scale._key(old) != scale._key({**row, "overrides": overrides})
+    assert scale._suffix(overrides) == "_drone_width4_k8"
+    for bad, match in (('{"drone_wdth": 4}', "unknown config key"), ("[4]", "JSON object"),
+                       ('{"drone_width": 0}', "drone_width"), ("{4", "JSON object")):
+        with pytest.raises(SystemExit, match=match):
+            scale.parse_overrides(bad, None)
+
+
 def test_a_new_entry_is_one_change(monkeypatch):
     """An entry added to PLANNERS is made by name and offered by the command line."""
 

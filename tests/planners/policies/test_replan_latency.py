@@ -418,3 +418,30 @@ def test_a_saved_plan_warm_starts_the_replanner(tmp_path):
     again, _ = make_replanner("tsympocnet", plan, params=params, **options)[0].plan(
         _sub(s, 2.0), params)
     np.testing.assert_allclose(new.positions, again.positions, atol=1e-7)
+
+
+def test_restricted_blocked_params_are_the_network_on_the_kept_drones():
+    # Per-drone blocks: a drone's output depends on its own entries only, so the restricted
+    # network gives the kept drones' outputs exactly, whatever the removed drones hold.
+    m, d, w = 4, 2, 3
+    keep = [3, 1]
+    params = network.init_tl_sympnet(jax.random.PRNGKey(5), 2 * m * d, hidden=8,
+                                     drone_width=w, layout=(m, d))
+    params = jax.tree_util.tree_map(lambda a: a + 0.3 * jax.random.normal(
+        jax.random.PRNGKey(a.size), a.shape), params)  # move away from the identity
+    rng = np.random.default_rng(2)
+    y, q = rng.normal(size=(5, 2 * m * d)), rng.normal(size=(5, 2 * m * d))
+    cols = np.array([b * m * d + i * d + k for b in (0, 1) for i in keep for k in range(d)])
+    apply = jax.jit(network.apply, static_argnums=(4,))
+    small = restrict_params(params, keep, m, d)
+    assert small.K.shape == (4, 2, w, 2, d)
+    t = jnp.linspace(0.5, 9.5, 5)
+    x_full, p_full = apply(params, jnp.asarray(y), jnp.asarray(q), t, 10.0)
+    x_small, p_small = apply(small, jnp.asarray(y[:, cols]), jnp.asarray(q[:, cols]), t, 10.0)
+    np.testing.assert_allclose(np.asarray(x_small), np.asarray(x_full)[:, cols], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(p_small), np.asarray(p_full)[:, cols], atol=1e-5)
+    assert np.abs(np.asarray(x_full)[:, cols] - y[:, cols]).max() > 1e-3
+    with pytest.raises(ValueError, match="`keep` must index drones 0..3"):
+        restrict_params(params, [4], m, d)
+    with pytest.raises(ValueError, match="expected \\(3, w, 2, 2\\)"):
+        restrict_params(params, [0], 3, d)
