@@ -1,4 +1,4 @@
-"""One family of paths: the cubic Hermite path plus a sin^2 bump, and the roundabout offsets."""
+"""One family of paths: the cubic Hermite path plus bumps, and the roundabout offsets."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 
 from planners.guesses.timing import hermite_basis
 
-__all__ = ["bump_paths", "hermite_paths", "right_normals", "roundabout_offsets",
+__all__ = ["bump_basis", "bump_paths", "hermite_paths", "right_normals", "roundabout_offsets",
            "roundabout_paths"]
 
 
@@ -61,12 +61,33 @@ def right_normals(delta: np.ndarray) -> np.ndarray:
     return np.where(norm > 0, right / np.where(norm > 0, norm, 1.0), 0.0)
 
 
+def bump_basis(tau: np.ndarray, shapes: int, horizon: float, order: int = 0) -> np.ndarray:
+    """The bump shapes b_j(tau) = sin(j pi tau) sin(pi tau), j = 1 .. `shapes`, or their
+    `order`-th time derivative (0, 1 or 2; d/dt = d/dtau / T), shape (shapes, K).
+
+    Every shape and its first derivative vanish at tau = 0 and 1 (b_1 = sin^2(pi tau)).
+    """
+    j = np.arange(1, shapes + 1, dtype=np.float64)[:, None]
+    a = np.pi * np.asarray(tau, np.float64)[None]
+    s1, c1, sj, cj = np.sin(a), np.cos(a), np.sin(j * a), np.cos(j * a)
+    if order == 0:
+        return sj * s1
+    if order == 1:
+        return np.pi * (j * cj * s1 + sj * c1) / horizon
+    if order == 2:
+        return np.pi**2 * (2 * j * cj * c1 - (j**2 + 1) * sj * s1) / horizon**2
+    raise ValueError(f"`order` must be 0, 1 or 2, got {order!r}")
+
+
 def bump_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
                horizon: float, tau: np.ndarray, offsets: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray]:
-    """Hermite paths plus ``offsets sin^2(pi tau)``: the family both guesses draw from.
+    """Hermite paths plus offsets times bump shapes: the family every guess draws from.
 
-    The bump and its derivative vanish at both ends, so the boundary states hold.
+    With offsets of shape (M, dim) the bump is sin^2(pi tau); with shape (J, M, dim) the
+    path adds sum_j offsets[j] b_j(tau) (:func:`bump_basis`; offsets[0] is the
+    sin^2 one). Every bump and its derivative vanish at both ends, so the boundary
+    states hold.
 
     Args:
         w0: Start positions, shape (M, dim).
@@ -75,16 +96,18 @@ def bump_paths(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
         vT: Goal velocities, shape (M, dim).
         horizon: T.
         tau: Normalised times t / T in [0, 1], shape (K,).
-        offsets: Each drone's offset at mid-flight, shape (M, dim).
+        offsets: Each drone's offsets, shape (M, dim) or (J, M, dim).
 
     Returns:
         Positions and velocities, each shape (K, M, dim).
     """
-    t = np.asarray(tau, np.float64)[:, None, None]
     w, v = hermite_paths(w0, wT, v0, vT, horizon, tau)
-    offsets = np.asarray(offsets, np.float64)[None]
-    return (w + offsets * np.sin(np.pi * t) ** 2,
-            v + offsets * np.pi / horizon * np.sin(2 * np.pi * t))
+    offsets = np.asarray(offsets, np.float64)
+    if offsets.ndim == 2:
+        offsets = offsets[None]
+    shapes = offsets.shape[0]
+    return (w + np.einsum("jk,jmd->kmd", bump_basis(tau, shapes, horizon), offsets),
+            v + np.einsum("jk,jmd->kmd", bump_basis(tau, shapes, horizon, 1), offsets))
 
 
 def roundabout_offsets(w0: np.ndarray, wT: np.ndarray, amplitude: float = 0.25,

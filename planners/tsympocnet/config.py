@@ -38,7 +38,7 @@ __all__ = ["TSympOCNetConfig", "load_config"]
 
 _ACTIVATIONS = ("swish", "tanh", "sigmoid", "gelu", "softplus")
 _DTYPES = ("float32", "float64")
-INITIAL_GUESSES = ("latent", "routes", "roundabout", "slots")
+INITIAL_GUESSES = ("latent", "routes", "roundabout", "slots", "optimised")
 
 
 def _int(config: Any, name: str, minimum: int = 1) -> None:
@@ -101,7 +101,10 @@ class TSympOCNetConfig:
             2-D scenarios with a room only, no warm-up) or "roundabout" (fitted to the
             IPOPT baseline's roundabout guess, :mod:`planners.guesses`; no warm-up) or
             "slots" (fitted to the prioritised slot guess,
-            :func:`planners.guesses.slot_offsets`; no warm-up).
+            :func:`planners.guesses.slot_offsets`; no warm-up) or "optimised" (fitted to
+            the least-cost bump paths that keep clear, from the roundabout,
+            :mod:`planners.guesses.optimised`; no warm-up).
+        guess_fit_steps: Adam steps fitting the network to the "optimised" guess.
         stop_rtol: None (published) runs every Adam step of every stage; a fraction in
             (0, 1) ends an Adam stage early after a chunk that lowered the best evaluated
             loss by less than this fraction of it while no constraint is violated at the
@@ -137,6 +140,7 @@ class TSympOCNetConfig:
     penalty_cutoff: float = 0.1
     neighbours: int | None = None
     initial_guess: str = "latent"
+    guess_fit_steps: int = 4000
     stop_rtol: float | None = None
 
     def __post_init__(self) -> None:
@@ -168,6 +172,7 @@ class TSympOCNetConfig:
         if self.neighbours is not None:
             _int(self, "neighbours")
         check_choice("initial_guess", self.initial_guess, INITIAL_GUESSES)
+        _int(self, "guess_fit_steps")
         if self.stop_rtol is not None:
             object.__setattr__(self, "stop_rtol", check_float(
                 "stop_rtol", self.stop_rtol, minimum=0, exclusive=True))

@@ -37,6 +37,7 @@ import numpy as np
 import optax
 
 from planners.guesses.grid import best_routes, route_states
+from planners.guesses.optimised import optimised_offsets
 from planners.guesses.paths import bump_paths, roundabout_offsets
 from planners.guesses.slots import slot_offsets
 from planners.problem import ControlProblem
@@ -44,8 +45,12 @@ from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.latent import solve_latent
 from planners.tsympocnet.loss import Model
 
-__all__ = ["fit_route_params", "initial_params", "path_costates",
-           "roundabout_init_params", "route_init_params", "slots_init_params"]
+__all__ = ["GUESS_SHAPES", "fit_route_params", "initial_params", "optimised_init_params",
+           "path_costates", "roundabout_init_params", "route_init_params",
+           "slots_init_params"]
+
+GUESS_SHAPES = 8  # bump shapes per drone and axis of the "optimised" guess
+GUESS_MARGIN = 0.005  # the clearance the "optimised" guess keeps at its sample times
 
 
 def fit_route_params(model: Model, problem: ControlProblem, config: TSympOCNetConfig,
@@ -152,7 +157,7 @@ def path_costates(problem: ControlProblem, times: np.ndarray, w: np.ndarray,
 def _fit_bump_paths(problem: ControlProblem, config: TSympOCNetConfig, model: Model,
                     offsets: np.ndarray, *, key: jax.Array, steps: int,
                     fit_costate: bool = False) -> Any:
-    """Fits `model` to :func:`planners.guesses.bump_paths` with `offsets` (M, dim).
+    """Fits `model` to :func:`planners.guesses.bump_paths` with `offsets` ((J,) M, dim).
 
     With `fit_costate` the costate is fitted too (:func:`path_costates`).
     """
@@ -176,6 +181,25 @@ def roundabout_init_params(problem: ControlProblem, config: TSympOCNetConfig, mo
     w0, wT, _, _ = _boundary(problem)
     offsets = roundabout_offsets(w0, wT, amplitude)
     return _fit_bump_paths(problem, config, model, offsets, key=key, steps=steps)
+
+
+def optimised_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
+                          key: jax.Array, steps: int = 4000) -> Any:
+    """Parameters of `model` whose trajectory follows the optimised bump guess.
+
+    :func:`planners.guesses.optimised.optimised_offsets` from the roundabout: the bump
+    family's least-cost paths (:data:`GUESS_SHAPES` shapes) that keep
+    :data:`GUESS_MARGIN` from every drone, wall and obstacle at its sample times. The
+    network is fitted to their states and Pontryagin costates (:func:`path_costates`).
+    """
+    w0, wT, v0, vT = _boundary(problem)
+    guess = optimised_offsets(w0, wT, v0, vT, problem.horizon, problem.geometry,
+                              problem.radius, drag=problem.drag,
+                              velocity_cost=problem.velocity_cost,
+                              start=roundabout_offsets(w0, wT), shapes=GUESS_SHAPES,
+                              margin=GUESS_MARGIN, reach=0.1)
+    return _fit_bump_paths(problem, config, model, guess.offsets, key=key, steps=steps,
+                           fit_costate=True)
 
 
 def slots_init_params(problem: ControlProblem, config: TSympOCNetConfig, model: Model, *,
@@ -209,4 +233,7 @@ def initial_params(problem: ControlProblem, config: TSympOCNetConfig, model: Mod
         return roundabout_init_params(problem, config, model, key=key)
     if config.initial_guess == "slots":
         return slots_init_params(problem, config, model, key=key)
+    if config.initial_guess == "optimised":
+        return optimised_init_params(problem, config, model, key=key,
+                                     steps=config.guess_fit_steps)
     return None
