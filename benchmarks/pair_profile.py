@@ -8,7 +8,7 @@ each drone's k nearest neighbours (``TSympOCNetConfig(neighbours=k)``,
 :mod:`planners.tsympocnet.neighbours`) and once with the neighbour list and a network of
 per-drone blocks (``TSympOCNetConfig(drone_width=w)``, ``--drone-width``, default 4). It
 also times the neighbour search alone, and on
-the roundabout guess that ``fast-large`` fits first (at the ``n_times`` uniform times) it
+the roundabout guess that ``fast-large-roundabout`` fits first (at the ``n_times`` uniform times) it
 reports the list's coverage (the least clearance below which every pair is listed, the
 smallest over the times; the "sum" penalty is exact where it is >= the cut-off) and the
 most drones any drone has closer than the cut-off (the k that the exact search needs).
@@ -248,7 +248,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--drone-width", type=int, default=4,
                         help="rows per drone of the per-drone blocks (TSympOCNetConfig."
                              "drone_width) of the third variant")
-    parser.add_argument("--preset", default="fast-large")
+    parser.add_argument("--preset", default="fast-large-roundabout",
+                        help="base config; each variant sets its own neighbours and "
+                             "drone_width")
     parser.add_argument("--repeats", type=int, default=5, help="timed calls per column")
     parser.add_argument("--fit-from", type=int, default=32, help="smallest M of the fit")
     parser.add_argument("--device", choices=("cpu", "gpu"), default="cpu")

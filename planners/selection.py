@@ -165,7 +165,8 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
         return "fast-swarm3d", (f"{f.blocked_by_circles} of {f.n_agents} straight lines "
                                 f"blocked by spheres (3-D): slots")
     if f.n_agents >= LARGE_SWARM:
-        return "fast-large", f"{f.n_agents} drones (>= {LARGE_SWARM}): roundabout, summed penalty"
+        return "fast-large", (f"{f.n_agents} drones (>= {LARGE_SWARM}): optimised bump guess, "
+                              f"per-drone blocks, summed penalty over neighbours")
     if f.n_agents >= 2 and f.blocked_by_circles == f.n_agents and f.line_conflicts:  # 2-D
         return "fast-four_agents", (f"all {f.n_agents} straight lines through a circle and "
                                     f"{f.line_conflicts} colliding pairs: roundabout")

@@ -13,8 +13,9 @@ Presets (:func:`preset`):
 - ``fast``: the default of ``tsymp plan``, tuned on this machine for room_swap
   (see ``docs/planner.md`` for the measured numbers).
 - ``fast-maze``: the maze's default (a route initial guess, :mod:`planners.tsympocnet.init_fit`).
-- ``fast-large``: the default from :data:`LARGE_SWARM` drones (roundabout initial guess,
-  the cut-off "sum" penalty).
+- ``fast-large``: the default from :data:`LARGE_SWARM` drones (the optimised bump guess,
+  per-drone blocks, the cut-off "sum" penalty over each drone's nearest drones);
+  ``fast-large-roundabout`` the previous one (roundabout guess, full K, all pairs).
 - ``fast-swarm3d``: the 3-D swarm's default (slot initial guess, :func:`planners.guesses.
   slot_offsets`).
 - ``fast-four_agents``: the four-agent default (the published four-agent settings at half

@@ -3,7 +3,8 @@
 - ``published-<scenario>``: the published hyper-parameters of ``ORIGINAL_CODE.md`` section 4.
 - ``fast``: the default of ``tsymp plan`` for small room swaps.
 - ``fast-maze``, ``fast-large``, ``fast-swarm3d``, ``fast-four_agents``: the defaults of the
-  maze, of large swarms, of the 3-D swarm and of the four-agent crossing (`docs/planner.md`).
+  maze, of large swarms, of the 3-D swarm and of the four-agent crossing (`docs/planner.md`);
+  ``fast-large-roundabout``: the previous default of large swarms (`docs/scale.md`).
 """
 
 from __future__ import annotations
@@ -39,9 +40,16 @@ PRESETS: dict[str, TSympOCNetConfig] = {
     "fast-maze": _PUBLISHED_ROOM.replace(
         hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
         n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
-    # Many drones (default from LARGE_SWARM drones): the network first fitted to the
-    # roundabout guess, the cut-off barrier summed over constraints, eps kept at 1e-4.
+    # Many drones (default from LARGE_SWARM drones): the network (per-drone blocks of 4
+    # rows) first fitted to the optimised bump guess, then 500 steps at eps 1e-4 and 500
+    # at 1e-5 of the cut-off barrier summed over each drone's 8 nearest drones.
     "fast-large": _PUBLISHED_ROOM.replace(
+        hidden=32, stages=2, adam_steps=500, learning_rate=1e-2, eps0=1e-4, n1=0.1,
+        lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.02,
+        initial_guess="optimised", guess_fit_steps=1500, drone_width=4, neighbours=8),
+    # The previous default for many drones: full K, all pairs, the roundabout guess, 6000
+    # steps at eps 1e-4 (room_swap M = 64: true cost 0.664 in 407 s, docs/scale.md).
+    "fast-large-roundabout": _PUBLISHED_ROOM.replace(
         hidden=32, stages=2, adam_steps=3000, learning_rate=1e-2, eps0=1e-4, n1=1.0,
         lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
         initial_guess="roundabout"),

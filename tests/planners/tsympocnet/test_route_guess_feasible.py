@@ -33,8 +33,9 @@ def test_default_preset_of_the_builtins_and_of_renamed_copies(name, options, exp
         assert default_preset(copy) == expected
         assert build_config(_args(), copy) == (preset(expected), expected)
     assert expected in PRESETS
-    assert preset("fast-large").initial_guess == "roundabout"
+    assert preset("fast-large").initial_guess == "optimised"
     assert preset("fast-large").penalty == "sum"
+    assert (preset("fast-large").drone_width, preset("fast-large").neighbours) == (4, 8)
     assert preset("fast-swarm3d").initial_guess == "slots"
 
 
