@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The scale table on one GPU in one go (issue 16), in under 10 minutes:
-#   1. the per-step profile (benchmarks/pair_profile.py) at M = 64, 128, 256, all pairs
-#      against the neighbour list (about 2 minutes with compilation);
+#   1. the per-step profile (benchmarks/pair_profile.py) at M = 64, 128, 256: all pairs,
+#      the neighbour list, and the neighbour list with per-drone blocks (about 3 minutes
+#      with compilation);
 #   2. TSympOCNet (default presets) on room_swap M = 64, 128, 256 and the 3-D swarm
 #      (benchmarks/scale.py --device gpu), each in its own process under LIMIT seconds
 #      (+ 15 s slack), printing the same table as on the CPU.
@@ -11,7 +12,8 @@
 # Usage: bash benchmarks/gpu_scale.sh [--quick]
 #   --quick: the profile at M = 64 and room_swap M = 64 only (a smoke run, about 2 minutes)
 # Environment: PYTHON (default python), LIMIT (seconds per run, default 90),
-#   NEIGHBOURS (k: the runs with the neighbour list; default every pair), SEED (default 0).
+#   NEIGHBOURS (k of the runs' neighbour list; default the presets': 8 from 64 drones),
+#   SEED (default 0).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python}

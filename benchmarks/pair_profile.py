@@ -25,8 +25,8 @@ Usage:
 Writes ``benchmarks/results/pair_profile.json`` (``pair_profile_quick.json`` with --quick).
 ``--plot PNG`` draws, from that file and ``benchmarks/results/scale.json``, the time of one
 Adam step and the total runtime of a whole plan (TSympOCNet, room swap, seed 0, each size's
-newest row; the default presets, and the rows run with ``--set`` fields of
-``PLOTTED_OVERRIDES``) against M on log-log axes, each with its fitted exponent.
+newest row of each series of ``PLOTTED_PRESETS``: the default presets and the previous
+large-swarm default) against M on log-log axes, each with its fitted exponent.
 """
 
 from __future__ import annotations
@@ -47,9 +47,9 @@ SIZES = (8, 16, 32, 64, 128, 256)
 QUICK_SIZES = (8, 16, 32, 64)
 COLUMNS = ("loss_grad_all", "loss_grad_nb", "loss_grad_blocked", "adam_all", "adam_nb",
            "adam_blocked", "search")
-# The whole plans of scale.json the plot draws: label -> the config fields set (--set).
-PLOTTED_OVERRIDES = {"default preset": {},
-                     "per-drone blocks w = 4, k = 8": {"drone_width": 4, "neighbours": 8}}
+# The whole plans of scale.json the plot draws: label -> their presets (no --set fields).
+PLOTTED_PRESETS = {"default presets": ("fast", "fast-large"),
+                   "previous large-swarm default": ("fast-large-roundabout",)}
 
 
 def _timed(fn: Any, *args: Any, repeats: int) -> tuple[float, float]:
@@ -147,9 +147,10 @@ def fit_exponent(rows: list[dict[str, Any]], column: str, from_m: int) -> float 
 
 
 def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet", seed: int = 0,
-                 overrides: dict[str, Any] | None = None) -> list[dict[str, Any]]:
-    """The room-swap rows of ``scale.json`` for `method`, `seed` and the config fields set
-    (`overrides`, none by default): the newest per M, by M.
+                 overrides: dict[str, Any] | None = None,
+                 presets: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+    """The room-swap rows of ``scale.json`` for `method`, `seed`, the config fields set
+    (`overrides`, none by default) and `presets` (None: any): the newest per M, by M.
 
     Rows without a plan (killed runs) are left out; each point keeps M, the runtime, the
     training steps and the preset.
@@ -160,6 +161,7 @@ def scale_points(runs: list[dict[str, Any]], method: str = "tsympocnet", seed: i
                                         else {"neighbours": run["neighbours"]})
         if (run.get("method") == method and run.get("seed") == seed
                 and set_ == (overrides or {}) and run.get("status", "done") == "done"
+                and (presets is None or run.get("preset") in presets)
                 and str(run.get("scenario", "")).startswith("room_swap_")
                 and run.get("n_agents") and run.get("steps")):
             newest[int(run["n_agents"])] = {
@@ -270,8 +272,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.plot:
             with open(SCALE_JSON, encoding="utf-8") as f:
                 runs = json.load(f)["runs"]
-            series = {text: scale_points(runs, overrides=fields)
-                      for text, fields in PLOTTED_OVERRIDES.items()}
+            series = {text: scale_points(runs, presets=presets)
+                      for text, presets in PLOTTED_PRESETS.items()}
             print(f"wrote {plot_loglog(result, series, args.plot)}")
         return 0
     if min(args.neighbours, args.repeats, args.drone_width) < 1:

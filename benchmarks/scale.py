@@ -22,7 +22,7 @@ drones (``TSympOCNetConfig.neighbours``; the preset's other settings unchanged);
 JSON`` sets any config fields over the preset the same way (``--neighbours K`` is ``--set
 '{"neighbours": K}'``); ``--device gpu`` runs every plan on the GPU (JAX with CUDA, ``pip
 install "jax[cuda12]"``), ``cpu`` (the default) on the CPU. Rows are keyed by method,
-scenario, seed, the fields set and device.
+scenario, seed, preset, the fields set and device.
 
 Columns: cost (published-style), cost_true, ratio = cost_true / straight-line bound
 (sum over drones of 6|w_T - w_0|^2 / T^3, a true integral: 0.072, 0.132, 0.1997, 0.4267
@@ -165,8 +165,8 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
 
 
 def _key(row: dict[str, Any]) -> tuple[Any, ...]:
-    """A row's key: method, scenario, seed, fields set and device (older rows: cpu)."""
-    return (row["method"], row["scenario"], row["seed"],
+    """A row's key: method, scenario, seed, preset, fields set and device (older rows: cpu)."""
+    return (row["method"], row["scenario"], row["seed"], row.get("preset"),
             json.dumps(overrides_of(row), sort_keys=True), row.get("device", "cpu"))
 
 

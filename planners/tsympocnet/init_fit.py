@@ -187,17 +187,23 @@ def optimised_init_params(problem: ControlProblem, config: TSympOCNetConfig, mod
                           key: jax.Array, steps: int = 4000) -> Any:
     """Parameters of `model` whose trajectory follows the optimised bump guess.
 
-    :func:`planners.guesses.optimised.optimised_offsets` from the roundabout: the bump
-    family's least-cost paths (:data:`GUESS_SHAPES` shapes) that keep
-    :data:`GUESS_MARGIN` from every drone, wall and obstacle at its sample times. The
-    network is fitted to their states and Pontryagin costates (:func:`path_costates`).
+    :func:`planners.guesses.optimised.optimised_offsets`: the bump family's least-cost
+    paths (:data:`GUESS_SHAPES` shapes) that keep :data:`GUESS_MARGIN` from every drone,
+    wall and obstacle at its sample times, started from the roundabout, or from the slot
+    guess where the scenario has obstacles and the slot guess places every drone (the
+    roundabout's uniform offsets drive drones through boxes). The network is fitted to
+    their states and Pontryagin costates (:func:`path_costates`).
     """
     w0, wT, v0, vT = _boundary(problem)
-    guess = optimised_offsets(w0, wT, v0, vT, problem.horizon, problem.geometry,
-                              problem.radius, drag=problem.drag,
-                              velocity_cost=problem.velocity_cost,
-                              start=roundabout_offsets(w0, wT), shapes=GUESS_SHAPES,
-                              margin=GUESS_MARGIN, reach=0.1)
+    start = roundabout_offsets(w0, wT)
+    g = problem.geometry
+    if g.circle_radii.shape[0] or g.segment_half_widths.shape[0] or g.box_lows.shape[0]:
+        slots, misses = slot_offsets(w0, wT, v0, vT, problem.horizon, g, problem.radius)
+        start = start if misses else slots
+    guess = optimised_offsets(w0, wT, v0, vT, problem.horizon, g, problem.radius,
+                              drag=problem.drag, velocity_cost=problem.velocity_cost,
+                              start=start, shapes=GUESS_SHAPES, margin=GUESS_MARGIN,
+                              reach=0.1)
     return _fit_bump_paths(problem, config, model, guess.offsets, key=key, steps=steps,
                            fit_costate=True)
 

@@ -52,6 +52,8 @@ def test_scale_points_keep_runs_with_other_config_fields_apart() -> None:
     # a row from before --set names its neighbour list only
     assert [p["runtime_s"] for p in pp.scale_points(runs, overrides={"neighbours": 8})] == [
         200.0]
+    assert [p["runtime_s"] for p in pp.scale_points(runs, presets=("fast-large",))] == []
+    assert [p["runtime_s"] for p in pp.scale_points(runs, presets=("fast",))] == [500.0, 999.0]
 
 
 def test_plot_loglog_writes_a_png(tmp_path: Any) -> None:

@@ -142,6 +142,8 @@ def test_scale_set_overrides_the_preset_and_keys_the_row():
     old = {**row, "neighbours": 8}  # a row from before --set keys like --neighbours 8
     assert scale._key(old) == scale._key({**row, "overrides": {"neighbours": 8}})
     assert scale._key(old) != scale._key({**row, "overrides": overrides})
+    assert scale._key({**old, "preset": "fast-large"}) != scale._key(
+        {**old, "preset": "fast-large-roundabout"})  # another preset is another row
     assert scale._suffix(overrides) == "_drone_width4_k8"
     for bad, match in (('{"drone_wdth": 4}', "unknown config key"), ("[4]", "JSON object"),
                        ('{"drone_width": 0}', "drone_width"), ("{4", "JSON object")):
