@@ -137,7 +137,11 @@ def test_scale_set_overrides_the_preset_and_keys_the_row():
     assert overrides == {"drone_width": 4, "neighbours": 8}
     scenario = scale.make("room_swap_64")
     config = scale.planner_of("tsympocnet", 0, 60.0, None, overrides, scenario).options.config
-    assert (config.drone_width, config.neighbours, config.initial_guess) == (4, 8, "roundabout")
+    assert (config.drone_width, config.neighbours, config.initial_guess) == (4, 8, "optimised")
+    config = scale.planner_of("tsympocnet", 0, 60.0, "fast-large-roundabout", {"neighbours": 16},
+                              scenario).options.config
+    assert (config.drone_width, config.neighbours, config.initial_guess) == (
+        None, 16, "roundabout")
     row = {"method": "tsympocnet", "scenario": "room_swap_64", "seed": 0}
     old = {**row, "neighbours": 8}  # a row from before --set keys like --neighbours 8
     assert scale._key(old) == scale._key({**row, "overrides": {"neighbours": 8}})

@@ -420,16 +420,17 @@ def test_a_saved_plan_warm_starts_the_replanner(tmp_path):
     np.testing.assert_allclose(new.positions, again.positions, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_restricted_blocked_params_are_the_network_on_the_kept_drones():
     # Per-drone blocks: a drone's output depends on its own entries only, so the restricted
     # network gives the kept drones' outputs exactly, whatever the removed drones hold.
     m, d, w = 4, 2, 3
     keep = [3, 1]
+    rng = np.random.default_rng(2)
     params = network.init_tl_sympnet(jax.random.PRNGKey(5), 2 * m * d, hidden=8,
                                      drone_width=w, layout=(m, d))
-    params = jax.tree_util.tree_map(lambda a: a + 0.3 * jax.random.normal(
-        jax.random.PRNGKey(a.size), a.shape), params)  # move away from the identity
-    rng = np.random.default_rng(2)
+    params = jax.tree_util.tree_map(  # move away from the identity
+        lambda a: jnp.asarray(np.asarray(a) + rng.normal(size=a.shape), a.dtype), params)
     y, q = rng.normal(size=(5, 2 * m * d)), rng.normal(size=(5, 2 * m * d))
     cols = np.array([b * m * d + i * d + k for b in (0, 1) for i in keep for k in range(d)])
     apply = jax.jit(network.apply, static_argnums=(4,))

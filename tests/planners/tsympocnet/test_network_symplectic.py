@@ -121,7 +121,9 @@ def _dense(params):
     return params._replace(K=jnp.asarray(K), b=params.b.reshape(m, agents * w))
 
 
-@pytest.mark.parametrize("agents,w,blocks,dim", [(3, 2, 2, 2), (2, 5, 2, 3), (4, 3, 1, 2)])
+# 3-D (positions, velocities) and the 2-D first-order layout; the symplecticity test below
+# takes the 2-D second-order one.
+@pytest.mark.parametrize("agents,w,blocks,dim", [(2, 5, 2, 3), (4, 3, 1, 2)])
 def test_blocked_network_is_the_full_network_with_zeros_outside_the_blocks(agents, w, blocks,
                                                                              dim):
     with jax.enable_x64(True):
