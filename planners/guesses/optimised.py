@@ -58,7 +58,10 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
     """The offsets of the bump family with the least control cost that keep `margin`.
 
     Args:
-        w0, wT, v0, vT: Boundary positions and velocities, each shape (M, dim).
+        w0: Start positions, shape (M, dim).
+        wT: Goal positions, shape (M, dim).
+        v0: Start velocities, shape (M, dim).
+        vT: Goal velocities, shape (M, dim).
         horizon: T.
         geometry: Walls and obstacles (:meth:`tsymp_env.scenario.Scenario.geometry`).
         radius: Drone radius.
