@@ -104,7 +104,8 @@ class TSympOCNetConfig:
             "slots" (fitted to the prioritised slot guess,
             :func:`planners.guesses.slot_offsets`; no warm-up) or "optimised" (fitted to
             the least-cost bump paths that keep clear, from the roundabout,
-            :mod:`planners.guesses.optimised`; no warm-up).
+            :mod:`planners.guesses.optimised`; no warm-up; made for open rooms: on the 3-D
+            swarm its paths end inside the boxes, so use "slots" there).
         guess_fit_steps: Adam steps fitting the network to the "optimised" guess.
         stop_rtol: None (published) runs every Adam step of every stage; a fraction in
             (0, 1) ends an Adam stage early after a chunk that lowered the best evaluated
