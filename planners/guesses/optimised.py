@@ -27,7 +27,13 @@ import scipy.optimize
 
 from planners.guesses.paths import bump_basis, hermite_paths
 from tsymp_env.checks import check_float, check_int
-from tsymp_env.geometry import Geometry, obstacle_clearances, safe_norm, wall_clearances
+from tsymp_env.geometry import (
+    Geometry,
+    obstacle_clearances,
+    pair_clearances,
+    safe_norm,
+    wall_clearances,
+)
 
 __all__ = ["OptimisedGuess", "optimised_offsets"]
 
@@ -120,7 +126,6 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
                 wall_clearances(wk, geometry.room, radius).ravel(),
                 obstacle_clearances(wk, geometry, radius).ravel()]))(w)
 
-        @jax.jit
         def objective(flat: jax.Array, mu: jax.Array, k: jax.Array, i: jax.Array,
                       j: jax.Array) -> jax.Array:
             off = flat.reshape(shapes, m, dim)
@@ -133,12 +138,12 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
         value_and_grad = jax.jit(jax.value_and_grad(objective))
 
         @jax.jit
-        def pair_clearances(off: jax.Array) -> jax.Array:
-            w = paths(off)[0]
-            return safe_norm(w[:, all_i] - w[:, all_j]) - 2.0 * radius  # (K, n_pairs)
+        def time_pair_clearances(off: jax.Array) -> jax.Array:
+            """Every pair at every sample time, shape (K, n_pairs), triu order."""
+            return jax.vmap(lambda wk: pair_clearances(wk, radius))(paths(off)[0])
 
         def close(off: np.ndarray, within: float) -> set[tuple[int, int]]:
-            k, pair = np.nonzero(np.asarray(pair_clearances(jnp.asarray(off))) < within)
+            k, pair = np.nonzero(np.asarray(time_pair_clearances(jnp.asarray(off))) < within)
             return set(zip(k.tolist(), pair.tolist()))
 
         def fun(flat: np.ndarray, mu: float, *listed: jax.Array) -> tuple[float, np.ndarray]:
@@ -162,6 +167,6 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
         off = jnp.asarray(x)
         w = paths(off)[0]
         least = float(jnp.min(jnp.concatenate([fixed_clearances(w).ravel(),
-                                               pair_clearances(off).ravel()])))
+                                               time_pair_clearances(off).ravel()])))
         return OptimisedGuess(offsets=x, cost=float(cost(off)), min_clearance=least,
                               iterations=iterations)
