@@ -56,23 +56,22 @@ def restrict_params(params: network.TLSympNetParams, keep: Any, n_agents: int,
     """
     keep = np.asarray(keep, dtype=int).reshape(-1)
     n = 2 * n_agents * dim
-    if network.is_blocked(params):
-        if params.K.shape[1] != n_agents or params.K.shape[3:] != (2, dim):
-            raise ValueError(f"`params` have blocks of shape {params.K.shape[1:]}, expected "
-                             f"({n_agents}, w, 2, {dim}) for M = {n_agents}")
-        if keep.size and (keep.min() < 0 or keep.max() >= n_agents):
-            raise ValueError(f"`keep` must index drones 0..{n_agents - 1}, got {keep.tolist()}")
+    blocked = network.is_blocked(params)
+    if blocked and (params.K.shape[1] != n_agents or params.K.shape[3:] != (2, dim)):
+        raise ValueError(f"`params` have blocks of shape {params.K.shape[1:]}, expected "
+                         f"({n_agents}, w, 2, {dim}) for M = {n_agents}")
+    if not blocked and params.K.shape[-1] != n:
+        raise ValueError(f"`params` act on {params.K.shape[-1]} coordinates, expected 2 M dim "
+                         f"= {n} for M = {n_agents}")
+    if keep.size and (keep.min() < 0 or keep.max() >= n_agents):
+        raise ValueError(f"`keep` must index drones 0..{n_agents - 1}, got {keep.tolist()}")
+    if blocked:
         w = params.K.shape[2]
         rows = (keep[:, None] * w + np.arange(w)[None, :]).ravel()
         weights, biases = params.mlp
         mlp = params.mlp._replace(weights=weights[:-1] + (weights[-1][..., rows],),
                                   biases=biases[:-1] + (biases[-1][..., rows],))
         return params._replace(K=params.K[:, keep], b=params.b[:, keep], mlp=mlp)
-    if params.K.shape[-1] != n:
-        raise ValueError(f"`params` act on {params.K.shape[-1]} coordinates, expected 2 M dim "
-                         f"= {n} for M = {n_agents}")
-    if keep.size and (keep.min() < 0 or keep.max() >= n_agents):
-        raise ValueError(f"`keep` must index drones 0..{n_agents - 1}, got {keep.tolist()}")
     cols = np.concatenate([block * n_agents * dim + i * dim + np.arange(dim)
                            for block in (0, 1) for i in keep]).astype(int)
     return params._replace(K=params.K[..., cols])
