@@ -7,13 +7,14 @@ with tau = t / T every time derivative carries a factor 1 / T (0.1 for the room 
 so the Hamiltonian residual is T^2 times weaker against the boundary penalty and the
 fast preset's PINN settled on positions moving at constant speed while its velocity
 block started and ended at rest (room_swap M = 8: max |dw/dt - v| = 0.14, position cost
-0.0035 below the 0.072 lower bound); on raw t it reaches cost 0.087 (see
-``docs/planner.md``). It trains on the same loss (:func:`planners.tsympocnet.loss.
-physics_loss`: mean squared Hamiltonian residual plus ``boundary_weight`` times the
-mean squared boundary error, which here is a real penalty since nothing holds the
-ends) and the same trainer as TSympOCNet (:func:`planners.tsympocnet.trainer.train`);
-select it with ``method="pinn"`` / ``tsymp plan --method pinn``. The published PINN
-runs used Adam lr 1e-3 (``ORIGINAL_CODE.md`` section 4): set ``learning_rate``.
+0.0035 below the 0.072 lower bound); on raw t it reaches cost 0.09 - 0.11 (seeds 0, 1;
+the number moves with the jax version, see ``docs/planner.md``). It trains on the same
+loss (:func:`planners.tsympocnet.loss.physics_loss`: mean squared Hamiltonian residual
+plus ``boundary_weight`` times the mean squared boundary error, which here is a real
+penalty since nothing holds the ends) and the same trainer as TSympOCNet
+(:func:`planners.tsympocnet.trainer.train`); select it with ``method="pinn"`` /
+``tsymp plan --method pinn``. The published PINN runs used Adam lr 1e-3
+(``ORIGINAL_CODE.md`` section 4): set ``learning_rate``.
 """
 
 from __future__ import annotations

@@ -99,5 +99,7 @@ def test_pinn_room_swap_8_fast_preset_connects_and_respects_lower_bound():
     m = res.plan.meta.metrics
     assert m["start_error"] < 5e-3 and m["terminal_error"] < 5e-3
     assert m["start_velocity_error"] < 5e-3 and m["terminal_velocity_error"] < 5e-3
-    assert m["kinematic_error"] < 0.08  # measured 0.063 (docs/planner.md); the failure 0.14
+    # Measured 0.032 - 0.084 over seeds 0, 1 and jax 0.10.1 / 0.10.2 (docs/planner.md: the
+    # PINN's fast-preset plan moves with the XLA version); the failure 0.14; bound halfway.
+    assert m["kinematic_error"] < 0.11
     assert m["cost"] >= 0.072 * 0.97
