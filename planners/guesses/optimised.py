@@ -9,15 +9,18 @@ the paths, velocities and accelerations are linear in them, so the control cost
 is cheap to evaluate and to differentiate. :func:`optimised_offsets` minimises it with a
 quadratic penalty on every clearance (pairs, walls, obstacles) below `margin` at `samples`
 uniform times, raising the penalty weight level by level (L-BFGS-B from SciPy on JAX
-gradients, float64), from a start such as the roundabout. The pair terms are the (time,
+gradients, float64), from a start such as the roundabout. From a start that already keeps
+clear, begin at a high weight (``levels``): from weight 10 the 3-D swarm's slot paths
+ended 0.33 deep in its boxes, from 1e3 they kept clear. The pair terms are the (time,
 pair)s closer than ``reach`` at the start of a level; a level is run again with more of
-them if one it left out ended below the margin. It is a guess,
-not a plan: the clearances hold at the sample times, and the network that is fitted to it
-is trained on the Pontryagin system afterwards.
+them if one it left out ended below the margin. It is a guess, not a plan: the
+clearances hold at the sample times, and the network that is fitted to it is trained on
+the Pontryagin system afterwards.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import jax
@@ -35,9 +38,10 @@ from tsymp_env.geometry import (
     wall_clearances,
 )
 
-__all__ = ["OptimisedGuess", "optimised_offsets"]
+__all__ = ["CLEAR_START_LEVELS", "PENALTY_LEVELS", "OptimisedGuess", "optimised_offsets"]
 
 PENALTY_LEVELS = (1e1, 1e2, 1e3, 1e4, 1e5)  # the penalty weights, level by level
+CLEAR_START_LEVELS = (1e3, 1e4, 1e5)  # from a start that keeps clear (the slot guess)
 
 
 class OptimisedGuess(NamedTuple):
@@ -60,7 +64,8 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
                       horizon: float, geometry: Geometry, radius: float, *, drag: float = 0.0,
                       velocity_cost: float = 0.0, start: np.ndarray | None = None,
                       shapes: int = 4, margin: float = 0.005, samples: int = 201,
-                      reach: float = 0.3, max_iter: int = 200) -> OptimisedGuess:
+                      reach: float = 0.3, max_iter: int = 200,
+                      levels: Sequence[float] = PENALTY_LEVELS) -> OptimisedGuess:
     """The offsets of the bump family with the least control cost that keep `margin`.
 
     Args:
@@ -80,6 +85,7 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
         samples: Uniform sample times, both ends included (>= 3).
         reach: (time, pair)s farther apart than this at a level's start are left out of it.
         max_iter: L-BFGS-B iterations per level.
+        levels: The penalty weights, one L-BFGS-B run each (positive, increasing).
 
     Raises:
         ValueError: On a bad argument (named in the message).
@@ -89,6 +95,9 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
     max_iter = check_int("max_iter", max_iter, minimum=1)
     margin = check_float("margin", margin, minimum=0, exclusive=True)
     reach = check_float("reach", reach, minimum=0, exclusive=True)
+    levels = tuple(float(mu) for mu in levels)
+    if not levels or min(levels) <= 0 or any(b <= a for a, b in zip(levels, levels[1:])):
+        raise ValueError(f"`levels` must be positive and increasing, got {levels!r}")
     w0 = np.asarray(w0, np.float64)
     m, dim = w0.shape
     x = np.zeros((shapes, m, dim))
@@ -150,7 +159,7 @@ def optimised_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.nda
             v, g = value_and_grad(jnp.asarray(flat), mu, *listed)
             return float(v), np.asarray(g, np.float64)
 
-        for mu in PENALTY_LEVELS:
+        for mu in levels:
             listed = close(x, reach)
             while True:
                 k, pair = (np.asarray(sorted(listed), dtype=np.int64).reshape(-1, 2).T)

@@ -37,7 +37,7 @@ import numpy as np
 import optax
 
 from planners.guesses.grid import best_routes, route_states
-from planners.guesses.optimised import optimised_offsets
+from planners.guesses.optimised import CLEAR_START_LEVELS, PENALTY_LEVELS, optimised_offsets
 from planners.guesses.paths import bump_paths, roundabout_offsets
 from planners.guesses.slots import slot_offsets
 from planners.problem import ControlProblem
@@ -191,19 +191,21 @@ def optimised_init_params(problem: ControlProblem, config: TSympOCNetConfig, mod
     paths (:data:`GUESS_SHAPES` shapes) that keep :data:`GUESS_MARGIN` from every drone,
     wall and obstacle at its sample times, started from the roundabout, or from the slot
     guess where the scenario has obstacles and the slot guess places every drone (the
-    roundabout's uniform offsets drive drones through boxes). The network is fitted to
-    their states and Pontryagin costates (:func:`path_costates`).
+    roundabout's uniform offsets drive drones through boxes), then at the penalty weights
+    :data:`~planners.guesses.optimised.CLEAR_START_LEVELS` (a clear start kept clear).
+    The network is fitted to their states and Pontryagin costates (:func:`path_costates`).
     """
     w0, wT, v0, vT = _boundary(problem)
-    start = roundabout_offsets(w0, wT)
+    start, levels = roundabout_offsets(w0, wT), PENALTY_LEVELS
     g = problem.geometry
     if g.circle_radii.shape[0] or g.segment_half_widths.shape[0] or g.box_lows.shape[0]:
         slots, misses = slot_offsets(w0, wT, v0, vT, problem.horizon, g, problem.radius)
-        start = start if misses else slots
+        if not misses:  # every slot path keeps clear: start there, at a high weight
+            start, levels = slots, CLEAR_START_LEVELS
     guess = optimised_offsets(w0, wT, v0, vT, problem.horizon, g, problem.radius,
                               drag=problem.drag, velocity_cost=problem.velocity_cost,
                               start=start, shapes=GUESS_SHAPES, margin=GUESS_MARGIN,
-                              reach=0.1)
+                              reach=0.1, levels=levels)
     return _fit_bump_paths(problem, config, model, guess.offsets, key=key, steps=steps,
                            fit_costate=True)
 

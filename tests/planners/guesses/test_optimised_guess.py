@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from planners.guesses.optimised import optimised_offsets
+from planners.guesses.optimised import CLEAR_START_LEVELS, optimised_offsets
 from planners.guesses.paths import bump_basis, bump_paths, roundabout_offsets
 from tsymp_env.geometry import clearances_numpy
-from tsymp_env.scenario import Circle, Scenario
+from tsymp_env.scenario import Box, Circle, Scenario
 
 
 def _ends(s):
@@ -88,6 +88,22 @@ def test_an_obstacle_on_the_straight_line_is_avoided():
     assert _least(s, g.offsets, 201) >= 0.01 - 1e-3
 
 
+def test_a_clear_start_round_a_thin_wall_stays_clear_at_the_clear_start_levels():
+    # A slab 0.1 thick across the straight line, the start 0.9 below it (clear). From
+    # weight 10 the cost pulls the path through the slab and the later levels leave it
+    # there (measured: clearance -0.058); from 1e3 the path keeps round the slab's end.
+    s = Scenario(name="slab", dim=2, horizon=10.0, radius=0.05,
+                 starts=np.array([[-1.0, 0.0]]), goals=np.array([[1.0, 0.0]]),
+                 obstacles=(Box(low=(-0.05, -0.8), high=(0.05, 0.8)),))
+    start = np.array([[0.0, -0.9]])
+    assert _least(s, start, 201) > 0.01
+    g = _solve(s, start=start, shapes=3, margin=0.01, levels=CLEAR_START_LEVELS)
+    assert g.min_clearance >= 0.01 - 1e-3
+    assert _least(s, g.offsets, 201) >= 0.01 - 1e-3
+    assert g.cost < _cost(s, start)
+    assert _solve(s, start=start, shapes=3, margin=0.01).min_clearance < 0.0
+
+
 def test_bad_arguments_are_refused():
     s = Scenario(name="one", dim=2, horizon=5.0, radius=0.02, starts=np.zeros((1, 2)),
                  goals=np.ones((1, 2)))
@@ -99,3 +115,6 @@ def test_bad_arguments_are_refused():
         _solve(s, start=np.zeros((2, 2)))
     with pytest.raises(ValueError, match=r"J <= 2"):
         _solve(s, start=np.zeros((3, 1, 2)), shapes=2)
+    for levels in ((), (10.0, 1.0), (0.0, 1.0)):
+        with pytest.raises(ValueError, match="`levels` must be positive and increasing"):
+            _solve(s, levels=levels)
