@@ -27,7 +27,9 @@ scenario, seed, preset, the fields set and device.
 Columns: cost (published-style), cost_true, ratio = cost_true / straight-line bound
 (sum over drones of 6|w_T - w_0|^2 / T^3, a true integral: 0.072, 0.132, 0.1997, 0.4267
 for M = 8 ... 64), D (least pair clearance), least obstacle and wall clearance, runtime,
-steps (IPOPT iterations or training steps) and status.
+steps (IPOPT iterations or training steps), status and the verdict
+(:func:`planners.verdict.judge_plan`, outside the runtime: "feasible", or the least
+clearance of the plan flown in the environment where that flight fails).
 """
 
 from __future__ import annotations
@@ -148,7 +150,12 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
         save_plan(plan, stem + ".npz")
         save_trajectory_gif(scenario, plan.times, plan.positions, stem + ".gif", fps=15,
                             max_frames=60, size=320)
+    if plan.meta.metric("feasible") is None:  # planners that do not judge their plans
+        from planners.verdict import judge_plan
+
+        plan = judge_plan(plan, scenario).plan
     meta = plan.meta
+    flight = meta.metric("flight") or {}
     return {"method": method, "scenario": scenario_name, "seed": seed,
             "preset": preset if meta.preset is None else meta.preset,
             "n_agents": scenario.n_agents, "cost": meta.metric("cost"),
@@ -159,6 +166,9 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
             "runtime_s": float(meta.metric("runtime_s", wall)), "wall_s": wall,
             "steps": meta.metric("iterations", meta.metric("steps")),
             "status": str(meta.metric("status", "done")), "converged": meta.metric("converged"),
+            "feasible": bool(meta.metric("feasible")), "flight_success": flight.get("success"),
+            "flight_min_clearance": flight.get("min_clearance"),
+            "flight_collision_steps": flight.get("collision_steps"),
             "neighbours": overrides.get("neighbours"), "overrides": overrides,
             "device": jax.devices()[0].platform,
             "device_kind": jax.devices()[0].device_kind}
@@ -223,8 +233,8 @@ def _fmt(value: Any, spec: str) -> str:
 def format_table(rows: list[dict[str, Any]]) -> str:
     """The markdown table of `rows`."""
     head = ("| scenario | method (preset) | seed | cost | cost_true | cost_true / bound | D | "
-            "min obstacle / wall | runtime (s) | steps | status |")
-    lines = [head, "|" + "---|" * 11]
+            "min obstacle / wall | runtime (s) | steps | status | verdict |")
+    lines = [head, "|" + "---|" * 12]
     order = {name: i for i, name in enumerate(SCENARIOS)}
     for r in sorted(rows, key=lambda r: (order.get(r["scenario"], 99), r["scenario"],
                                          METHODS.index(r["method"]) if r["method"] in METHODS
@@ -244,8 +254,19 @@ def format_table(rows: list[dict[str, Any]]) -> str:
             f"{_fmt(r.get('cost_true'), '.4f')} | {_fmt(ratio, '.3f')} | "
             f"{_fmt(r.get('min_pair_clearance'), '.2e')} | {_fmt(obst, '.2e')} / "
             f"{_fmt(wall, '.2e')} | {_fmt(r.get('runtime_s'), '.1f')} | "
-            f"{_fmt(r.get('steps'), 'd')} | {r.get('status', '-')} |")
+            f"{_fmt(r.get('steps'), 'd')} | {r.get('status', '-')} | {_verdict(r)} |")
     return "\n".join(lines)
+
+
+def _verdict(row: dict[str, Any]) -> str:
+    """"feasible", "flight D = ..." where the flown plan touched, "infeasible", or "-"."""
+    if row.get("feasible") is None:
+        return "-"  # rows from before the verdict was recorded
+    if row["feasible"]:
+        return "feasible"
+    if row.get("flight_success") is False and row.get("flight_min_clearance") is not None:
+        return f"infeasible (flight D = {row['flight_min_clearance']:.1e})"
+    return "infeasible"
 
 
 def _load(path: str) -> list[dict[str, Any]]:

@@ -349,3 +349,9 @@ def test_scale_benchmark_quick_run(tmp_path) -> None:
     assert len(rows) == 1 and rows[0]["status"] == "Solve_Succeeded"
     assert 0.072 < rows[0]["cost_true"] <= roundabout_cost(scale.make("room_swap_8"), 0.045)
     assert "| room_swap_8 | ipopt | 0 |" in scale.format_table(rows)
+    # The verdict of the plan flown in the environment (IPOPT's: clear by 1e-5, flies clean).
+    assert rows[0]["feasible"] is True and rows[0]["flight_success"] is True
+    assert scale.format_table(rows).endswith("| feasible |")
+    touched = {**rows[0], "feasible": False, "flight_success": False,
+               "flight_min_clearance": -1.2e-3}
+    assert scale.format_table([touched]).endswith("| infeasible (flight D = -1.2e-03) |")
