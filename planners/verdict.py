@@ -8,7 +8,8 @@
   control bound;
 - :func:`fly_plan`: the plan replayed in :class:`tsymp_env.env.DroneSwarmEnv` at its
   default step with no disturbance, holding the controls discretised for the
-  environment (:func:`planners.policies.feedforward.tracked_controls`): no collision,
+  environment (:func:`planners.policies.feedforward.tracked_controls`, along the spline
+  through the plan's positions): no collision,
   every drone within the evaluation's goal tolerance at T.
 
 A network's u = B^T p need not reproduce its own positions to the centimetre open loop

@@ -23,10 +23,12 @@ class PlanReplayPolicy(_PolicyBase):
 
     By default (``feedforward="tracked"``) the held controls are the plan's controls
     discretised for the environment (:func:`planners.policies.feedforward.tracked_controls`):
-    those that make the undisturbed environment's own integrator fly the plan, so a
-    feasible plan replays without drift. ``feedforward="sampled"`` holds the plan's
-    control sampled once per step instead (``sampling`` "midpoint", "average" or "start";
-    see :mod:`planners.policies.reference` and the measured comparison in
+    those that make the undisturbed environment's own integrator fly the plan (along the
+    spline through its positions, so a plan whose velocities disagree with its positions
+    flies the positions that were checked), so a feasible plan replays without drift.
+    ``feedforward="sampled"`` holds the plan's control sampled once per step instead
+    (``sampling`` "midpoint", "average" or "start"; see :mod:`planners.policies.reference`
+    and the measured comparison in
     ``docs/policies.md``). Either way the policy ignores the state during the episode.
 
     Args:

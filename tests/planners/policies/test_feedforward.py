@@ -56,6 +56,31 @@ def test_tracked_replay_has_less_drift_than_the_sampled_control():
     assert errors["tracked"] < errors["sampled"] / 10
 
 
+def test_replay_of_a_plan_whose_velocities_disagree_flies_its_positions():
+    """A plan whose velocities are not its positions' rate (here 0.7 x the rate, as a
+    network short of convergence): the replay tracks the spline through the positions
+    and flies them; tracking positions and velocities as they are strays between them."""
+    scenario = parallel_lanes(2, drag=1.0)
+    plan = cubic_plan(scenario, 401)
+    slow = plan._replace(velocities=0.7 * plan.velocities)
+    strays = {}
+    for reference in ("spline", "plan"):
+        env = DroneSwarmEnv(scenario)
+        u = tracked_controls(slow, scenario, env.dt, reference=reference)
+        env.reset(seed=0)
+        flown = []
+        for u_k in u:
+            env.step({a: u_k[env.agent_name_mapping[a]] for a in env.agents})
+            flown.append(env.positions.copy())
+        env.close()
+        k = np.arange(1, len(u) + 1) * (len(plan.times) - 1) // len(u)
+        strays[reference] = float(np.abs(np.asarray(flown) - slow.positions[k]).max())
+    assert strays["spline"] < 1e-3
+    assert strays["plan"] > 10 * strays["spline"]
+    with pytest.raises(ValueError, match="`reference` must be one of"):
+        tracked_controls(slow, scenario, 0.05, reference="velocities")
+
+
 def test_unknown_feedforward_is_refused():
     plan = cubic_plan(parallel_lanes(2), 101)
     with pytest.raises(ValueError, match="`feedforward` must be one of"):
