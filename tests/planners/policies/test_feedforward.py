@@ -63,18 +63,12 @@ def test_replay_of_a_plan_whose_velocities_disagree_flies_its_positions():
     scenario = parallel_lanes(2, drag=1.0)
     plan = cubic_plan(scenario, 401)
     slow = plan._replace(velocities=0.7 * plan.velocities)
+    flights = {"spline": _flown(PlanReplayPolicy(slow), scenario),  # the replay's default
+               "plan": _flown(PlanTrackingPolicy(slow), scenario)}  # = reference "plan"
     strays = {}
-    for reference in ("spline", "plan"):
-        env = DroneSwarmEnv(scenario)
-        u = tracked_controls(slow, scenario, env.dt, reference=reference)
-        env.reset(seed=0)
-        flown = []
-        for u_k in u:
-            env.step({a: u_k[env.agent_name_mapping[a]] for a in env.agents})
-            flown.append(env.positions.copy())
-        env.close()
-        k = np.arange(1, len(u) + 1) * (len(plan.times) - 1) // len(u)
-        strays[reference] = float(np.abs(np.asarray(flown) - slow.positions[k]).max())
+    for reference, flown in flights.items():
+        k = np.rint(flown.times / plan.times[-1] * (len(plan.times) - 1)).astype(int)
+        strays[reference] = float(np.abs(flown.positions - slow.positions[k]).max())
     assert strays["spline"] < 1e-3
     assert strays["plan"] > 10 * strays["spline"]
     with pytest.raises(ValueError, match="`reference` must be one of"):
