@@ -137,8 +137,10 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
     In order:
 
     1. straight lines blocked by wall segments or boxes: in 2-D with a room the grid-route
-       guess ("fast-maze"), else the prioritised slot guess ("fast-swarm3d");
-    2. in 3-D, straight lines blocked by spheres: the slot guess ("fast-swarm3d");
+       guess ("fast-maze"), else the prioritised slot guess ("fast-swarm3d"; from
+       :data:`LARGE_SWARM` drones "fast-swarm3d-large": the slots improved by the
+       optimised guess, per-drone blocks, the penalty over each drone's neighbours);
+    2. in 3-D, straight lines blocked by spheres: the slot guess, as in 1.;
     3. :data:`LARGE_SWARM` drones or more: the roundabout with the summed penalty
        ("fast-large");
     4. two or more drones, every straight line through a circle and some pair of lines
@@ -160,10 +162,10 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
         what = f"{walls} of {f.n_agents} straight lines blocked by {kind}"
         if f.dim == 2 and f.has_room:
             return "fast-maze", f"{what} in a 2-D room: grid routes"
-        return "fast-swarm3d", f"{what} ({f.dim}-D{'' if f.has_room else ', no room'}): slots"
+        return _slots(f, f"{what} ({f.dim}-D{'' if f.has_room else ', no room'})")
     if f.dim == 3 and f.blocked_by_circles:
-        return "fast-swarm3d", (f"{f.blocked_by_circles} of {f.n_agents} straight lines "
-                                f"blocked by spheres (3-D): slots")
+        return _slots(f, f"{f.blocked_by_circles} of {f.n_agents} straight lines blocked by "
+                         f"spheres (3-D)")
     if f.n_agents >= LARGE_SWARM:
         return "fast-large", (f"{f.n_agents} drones (>= {LARGE_SWARM}): optimised bump guess, "
                               f"per-drone blocks, summed penalty over neighbours")
@@ -174,6 +176,15 @@ def choose_preset(scenario: Scenario) -> tuple[str, str]:
     if f.blocked_by_circles:
         reason = f"{f.blocked_by_circles} straight line(s) blocked by circles only"
     return "fast", f"{reason}, {f.n_agents} drone(s)"
+
+
+def _slots(f: ScenarioFeatures, what: str) -> tuple[str, str]:
+    """The slot-guess preset for `f`'s size, and why."""
+    if f.n_agents >= LARGE_SWARM:
+        return "fast-swarm3d-large", (f"{what}, {f.n_agents} drones (>= {LARGE_SWARM}): "
+                                      f"slots, then the optimised bump guess, per-drone "
+                                      f"blocks, penalty over neighbours")
+    return "fast-swarm3d", f"{what}: slots"
 
 
 class Infeasibility(NamedTuple):

@@ -2,8 +2,10 @@
 
 - ``published-<scenario>``: the published hyper-parameters of ``ORIGINAL_CODE.md`` section 4.
 - ``fast``: the default of ``tsymp plan`` for small room swaps.
-- ``fast-maze``, ``fast-large``, ``fast-swarm3d``, ``fast-four_agents``: the defaults of the
-  maze, of large swarms, of the 3-D swarm and of the four-agent crossing (`docs/planner.md`);
+- ``fast-maze``, ``fast-large``, ``fast-swarm3d``, ``fast-swarm3d-large``,
+  ``fast-four_agents``: the defaults of the maze, of large swarms, of small scenarios whose
+  straight lines boxes or spheres block, of large ones (the 3-D swarm) and of the
+  four-agent crossing (`docs/planner.md`);
   ``fast-large-roundabout``: the previous default of large swarms (`docs/scale.md`).
 """
 
@@ -61,6 +63,14 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         n1=1.0, lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.05,
         initial_guess="slots"),
 }
+# Many drones where obstacles block the straight lines (default of the 3-D swarm): the
+# slot guess improved by the optimised bump guess (penalty from weight 1e3, kept clear),
+# the network in per-drone blocks of 4 rows, the barrier over each drone's 8 nearest
+# drones; fast-swarm3d's training otherwise. swarm3d, seed 0: cost 43.41 (true 44.59) in 232 s,
+# feasible and flown clear, where fast-swarm3d gave 48.01 in 931.5 s (docs/scale.md).
+PRESETS["fast-swarm3d-large"] = PRESETS["fast-swarm3d"].replace(
+    adam_steps=500, initial_guess="optimised", guess_fit_steps=1500,
+    drone_width=4, neighbours=8)
 # Four drones round the circle (default of `tsymp plan --scenario four_agents`): the
 # published four-agent hyper-parameters at half the steps, started from the roundabout
 # guess (the rotating class) instead of the warm-up, with the "sum" penalty, under which
@@ -84,7 +94,8 @@ def default_preset(scenario: Scenario) -> str:
     built-in's preset: "fast-maze" where walls or boxes block the straight lines of a 2-D
     room (from the straight-line start its paths end up through the walls),
     "fast-swarm3d" where boxes block them elsewhere (from the roundabout, drones fly
-    through the boxes), "fast-large" for :data:`LARGE_SWARM` drones or more (from the
+    through the boxes), "fast-swarm3d-large" there from :data:`LARGE_SWARM` drones (the
+    3-D swarm), "fast-large" for :data:`LARGE_SWARM` drones or more (from the
     straight lines the room swap jams head-on in the middle and the published max penalty
     pushes one pair per time sample), "fast-four_agents" for drones swapping round a
     circle (from the straight lines most seeds end in an asymmetric local optimum),

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from planners.selection import choose_preset, prove_infeasible, scenario_features
-from planners.tsympocnet.presets import PRESETS, default_preset
+from planners.tsympocnet.presets import LARGE_SWARM, PRESETS, default_preset
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Box, Circle, Scenario, Segment
 
@@ -20,7 +20,7 @@ BUILTINS = [("single_obstacle", {}), ("single_obstacle", {"drag": 1.0}),
 def test_builtins_and_renamed_copies_get_the_published_default(name, options):
     scenario = make_scenario(name, **options)
     # The reference: the presets the built-ins were measured with (docs/planner.md).
-    expected = {"maze": "fast-maze", "swarm3d": "fast-swarm3d",
+    expected = {"maze": "fast-maze", "swarm3d": "fast-swarm3d-large",
                 "four_agents": "fast-four_agents"}.get(name)
     if expected is None:
         expected = "fast-large" if scenario.n_agents >= 64 else "fast"
@@ -141,3 +141,24 @@ def test_spheres_across_3d_lines_choose_slots():
     scenario = _two_drones([sphere], dim=3, room=None)
     assert scenario_features(scenario).blocked_by_circles == 1
     assert choose_preset(scenario)[0] == "fast-swarm3d"
+
+
+@pytest.mark.parametrize("obstacle", [
+    Box(low=[-0.05, -0.6, -0.6], high=[0.05, 0.6, 0.6]),  # a wall of a box across every line
+    Circle(center=[0.0, 0.0, 0.0], radius=0.3)])  # a sphere across every line
+def test_slot_scenarios_from_the_large_swarm_size_take_the_large_preset(obstacle):
+    def lanes(m: int) -> Scenario:  # m parallel lanes in x, blocked in the middle
+        y = np.linspace(-0.25, 0.25, m)
+        starts = np.stack([np.full(m, -0.8), y, np.zeros(m)], axis=-1)
+        goals = starts * [-1.0, 1.0, 1.0]
+        return Scenario(name="lanes", dim=3, horizon=10.0, radius=0.002, room=None,
+                        starts=starts, goals=goals, obstacles=[obstacle])
+
+    for m, expected in ((LARGE_SWARM - 1, "fast-swarm3d"), (LARGE_SWARM, "fast-swarm3d-large")):
+        f = scenario_features(lanes(m))
+        assert f.blocked_lines == m
+        preset, reason = choose_preset(lanes(m))
+        assert preset == expected and reason.startswith(f"{m} of {m} straight lines")
+    assert f"{LARGE_SWARM} drones (>= {LARGE_SWARM})" in reason
+    large = PRESETS["fast-swarm3d-large"]
+    assert large.initial_guess == "optimised" and (large.drone_width, large.neighbours) == (4, 8)

@@ -25,7 +25,7 @@ def _args(**kw):
     ("maze", {}, "fast-maze"), ("maze", {"drag": 1.0}, "fast-maze"),
     ("room_swap", {}, "fast"), ("room_swap", {"n_agents": 32}, "fast"),
     ("room_swap", {"n_agents": 64}, "fast-large"), ("room_swap", {"n_agents": 128}, "fast-large"),
-    ("four_agents", {}, "fast-four_agents"), ("swarm3d", {}, "fast-swarm3d"),
+    ("four_agents", {}, "fast-four_agents"), ("swarm3d", {}, "fast-swarm3d-large"),
     ("single_obstacle", {}, "fast")])
 def test_default_preset_of_the_builtins_and_of_renamed_copies(name, options, expected):
     scenario = make_scenario(name, **options)
