@@ -105,7 +105,8 @@ def algorithm_config(scenario: Scenario, algo: str, config: RLConfig, *, seed: i
         # One SB3 rollout: n_steps per slot of every copy; in env steps (M drone-steps each).
         return cfg.training(gamma=config.gamma, lr=config.learning_rate,
                             train_batch_size_per_learner=config.ppo_n_steps * copies,
-                            minibatch_size=config.ppo_batch_size, num_epochs=config.ppo_epochs)
+                            minibatch_size=config.ppo_batch_size, num_epochs=config.ppo_epochs,
+                            entropy_coeff=config.ppo_ent_coef)
     return cfg.training(gamma=config.gamma, actor_lr=config.learning_rate,
                         critic_lr=config.learning_rate, alpha_lr=config.learning_rate,
                         train_batch_size_per_learner=config.sac_batch_size,

@@ -85,6 +85,8 @@ class RLConfig:
         ppo_batch_size: PPO minibatch size.
         ppo_epochs: PPO epochs per rollout.
         ppo_log_std_init: Initial log standard deviation of PPO's Gaussian actions.
+        ppo_ent_coef: PPO's entropy bonus coefficient (SB3's ``ent_coef``, RLlib's
+            ``entropy_coeff``); 0, both libraries' default, adds none.
         sac_buffer_size: SAC replay buffer size.
         sac_batch_size: SAC minibatch size.
         sac_learning_starts: SAC steps of random actions before learning.
@@ -112,6 +114,7 @@ class RLConfig:
     ppo_batch_size: int = 512
     ppo_epochs: int = 5
     ppo_log_std_init: float = -1.0
+    ppo_ent_coef: float = 0.0
     sac_buffer_size: int = 200_000
     sac_batch_size: int = 256
     sac_learning_starts: int = 1000
@@ -126,7 +129,7 @@ class RLConfig:
             raise ValueError(f"`n_copies` must be None or an int >= 1, got {self.n_copies!r}")
         if not 0.0 < self.gamma <= 1.0:
             raise ValueError(f"`gamma` must be in (0, 1], got {self.gamma!r}")
-        for key in ("learning_rate", "sac_learning_starts"):
+        for key in ("learning_rate", "sac_learning_starts", "ppo_ent_coef"):
             check_float(key, getattr(self, key), minimum=0)
         g = self.sac_gradient_steps
         if isinstance(g, bool) or not isinstance(g, int) or not (g == -1 or g >= 1):
@@ -161,7 +164,8 @@ def _new_model(algo: str, venv: Any, config: RLConfig, seed: int) -> Any:
         rollout = config.ppo_n_steps * venv.num_envs  # a minibatch no larger than a rollout
         return PPO("MlpPolicy", venv, n_steps=config.ppo_n_steps,
                    batch_size=min(config.ppo_batch_size, rollout), n_epochs=config.ppo_epochs,
-                   gamma=config.gamma, learning_rate=config.learning_rate, seed=seed,
+                   ent_coef=config.ppo_ent_coef, gamma=config.gamma,
+                   learning_rate=config.learning_rate, seed=seed,
                    device="cpu", policy_kwargs={"net_arch": arch,
                                                 "log_std_init": config.ppo_log_std_init})
     return SAC("MlpPolicy", venv, buffer_size=config.sac_buffer_size,

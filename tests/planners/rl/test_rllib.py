@@ -213,3 +213,14 @@ def test_rllib_sac_trains_a_shared_policy_and_loads(tmp_path):
     assert run["algo"] == "sac" and run["total_timesteps"] >= 150
     action, _ = load_policy(tmp_path).predict(np.zeros(26, np.float32))
     assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+
+
+@pytest.mark.parametrize("coef", [0.0, 0.01])
+def test_rllib_ppo_takes_the_configured_entropy_coefficient(coef):
+    _ray()
+    from planners.rl.rllib import algorithm_config
+    from planners.rl.train import RLConfig
+
+    config = algorithm_config(make_scenario("single_obstacle"), "ppo",
+                              RLConfig(ppo_ent_coef=coef), seed=0)
+    assert config.entropy_coeff == coef

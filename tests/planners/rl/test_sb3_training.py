@@ -221,6 +221,7 @@ def test_bad_training_arguments_raise(kwargs, error, match, tmp_path):
     ({"random_failures": -1}, "random_failures"),
     ({"random_obstacles": 1.5}, "random_obstacles"),
     ({"sac_gradient_steps": 0}, "`sac_gradient_steps` must be -1 or an int >= 1, got 0"),
+    ({"ppo_ent_coef": -0.01}, "ppo_ent_coef"),
 ])
 def test_bad_rl_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -234,6 +235,15 @@ def test_sac_takes_the_configured_gradient_steps(steps):
     config = RLConfig(n_copies=1, sac_gradient_steps=steps)
     venv = _make_vec_env(make_scenario("single_obstacle"), "sac", "shared", config)
     assert _new_model("sac", venv, config, seed=0).gradient_steps == steps
+
+
+@pytest.mark.parametrize("coef", [0.0, 0.01])
+def test_ppo_takes_the_configured_entropy_coefficient(coef):
+    from planners.rl.train import _make_vec_env, _new_model
+
+    config = RLConfig(n_copies=1, ppo_ent_coef=coef)
+    venv = _make_vec_env(make_scenario("single_obstacle"), "ppo", "shared", config)
+    assert _new_model("ppo", venv, config, seed=0).ent_coef == coef
 
 
 def test_load_policy_refuses_a_directory_without_a_run(tmp_path):
