@@ -16,11 +16,13 @@ Presets (:func:`preset`):
 - ``fast-large``: the default from :data:`LARGE_SWARM` drones (the optimised bump guess,
   per-drone blocks, the cut-off "sum" penalty over each drone's nearest drones);
   ``fast-large-roundabout`` the previous one (roundabout guess, full K, all pairs).
-- ``fast-swarm3d``: the 3-D swarm's default (slot initial guess, :func:`planners.guesses.
-  slot_offsets`).
+- ``fast-swarm3d``: the default where boxes or spheres block the straight lines (slot
+  initial guess, :func:`planners.guesses.slot_offsets`); ``fast-swarm3d-large`` the same from
+  :data:`LARGE_SWARM` drones, the 3-D swarm's default (the slots improved by the optimised
+  guess, per-drone blocks, the penalty over each drone's nearest drones).
 - ``fast-four_agents``: the four-agent default (the published four-agent settings at half
   the steps, roundabout initial guess instead of the warm-up, the "sum" penalty);
-  :func:`default_preset` picks among the five.
+  :func:`default_preset` picks among the six.
 """
 
 from __future__ import annotations
