@@ -155,9 +155,9 @@ def test_slot_scenarios_from_the_large_swarm_size_take_the_large_preset(obstacle
                         starts=starts, goals=goals, obstacles=[obstacle])
 
     for m, expected in ((LARGE_SWARM - 1, "fast-swarm3d"), (LARGE_SWARM, "fast-swarm3d-large")):
-        f = scenario_features(lanes(m))
-        assert f.blocked_lines == m
-        preset, reason = choose_preset(lanes(m))
+        scenario = lanes(m)
+        assert scenario_features(scenario).blocked_lines == m
+        preset, reason = choose_preset(scenario)
         assert preset == expected and reason.startswith(f"{m} of {m} straight lines")
     assert f"{LARGE_SWARM} drones (>= {LARGE_SWARM})" in reason
     large = PRESETS["fast-swarm3d-large"]
