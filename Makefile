@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-ci-slow test-floors lint bench docs clean
+.PHONY: demo test test-slow test-ci-slow test-floors test-rllib lint bench docs clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -42,6 +42,21 @@ $(FLOORS_VENV)/.installed: .ci/floors.txt pyproject.toml
 test-floors: $(FLOORS_VENV)/.installed
 	SDL_VIDEODRIVER=dummy $(FLOORS_VENV)/bin/python -m pytest -q $(FLOORS_TESTS)
 
+# `make test-rllib`: the `rllib` extra (ray[rllib], which pins its own gymnasium) beside the
+# `rl` extra in one venv, as docs/rl.md tells users to install them; `pip check` must be clean.
+# The RLlib backend's tests (they skip without ray elsewhere) and the SB3 tests run there.
+RLLIB_VENV := .venv-rllib
+RLLIB_TESTS := tests/planners/rl
+
+$(RLLIB_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV) || python3 -m venv $(RLLIB_VENV)
+	$(RLLIB_VENV)/bin/python -m pip install --quiet -e ".[rllib,rl,render,dev]"
+	$(RLLIB_VENV)/bin/python -m pip check
+	touch $@
+
+test-rllib: $(RLLIB_VENV)/.installed
+	SDL_VIDEODRIVER=dummy $(RLLIB_VENV)/bin/python -m pytest -q $(RLLIB_TESTS)
+
 # `make docs`: the guide and the API reference (mkdocs + mkdocstrings) into site/.
 $(VENV)/.installed-docs: $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[docs]"
@@ -54,4 +69,4 @@ lint: $(STAMP)
 	$(BIN)/ruff check tsymp_env planners tests benchmarks examples
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) $(FLOORS_VENV) $(RLLIB_VENV) runs .pytest_cache
