@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from planners.guesses.paths import hermite_paths
+from tsymp_env.checks import check_int
 from tsymp_env.geometry import Geometry, static_clearances
 
 __all__ = ["slot_offsets"]
@@ -26,7 +27,8 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
                  horizon: float, geometry: Geometry, radius: float, *,
                  spacing: float | None = None, reach: float | None = None,
                  obstacle_margin: float | None = None, pair_margin: float | None = None,
-                 n_times: int = 201, chunk: int = 512) -> tuple[np.ndarray, int]:
+                 n_times: int = 201, chunk: int = 512,
+                 near: int | None = 32) -> tuple[np.ndarray, int]:
     """Per-drone sin^2 bump offsets that keep every drone clear: prioritised planning.
 
     The roundabout guess gives every drone the same kind of offset, which cannot route a
@@ -54,6 +56,11 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
         pair_margin: Clearance kept between drones; default radius / 4.
         n_times: Times (uniform on [0, T], ends included) at which clearances are checked.
         chunk: Lattice points checked per compiled call.
+        near: Each candidate is scored against the placed drones that can come within
+            the pair margin of it (those within `reach` + 2 `radius` + `pair_margin` of
+            the drone's Hermite path at some time), gathered into `near` slots; with
+            more of them, or with None, against every placed drone. The offsets are the
+            same either way; `near` only sets the cost of a call.
 
     Returns:
         The offsets, shape (M, dim), and the number of drones for which no lattice point
@@ -70,6 +77,8 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     for name, value in (("spacing", spacing), ("reach", reach)):
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"`{name}` must be a finite number > 0, got {value!r}")
+    if near is not None:
+        near = check_int("near", near, minimum=1)
     tau = np.linspace(0.0, 1.0, n_times)
     base = jnp.asarray(hermite_paths(w0, wT, v0, vT, horizon, tau)[0], jnp.float32)
     bump = jnp.asarray(np.sin(np.pi * tau) ** 2, jnp.float32)
@@ -94,14 +103,27 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
 
     straight = np.asarray(jax.jit(lambda p: jnp.min(free(p), axis=0))(base))
     order = np.argsort(straight, kind="stable")
+    base_np = np.asarray(base)
     placed = np.zeros((m, n_times, dim), np.float32)
     mask = np.zeros(m, bool)
     offsets = np.zeros((m, dim))
     misses = 0
+    # Only placed drones that come within `reach` + 2 radius + pair_margin of drone i's
+    # Hermite path at the same time can be within 2 radius + pair_margin of any of its
+    # candidates (|offset| <= reach, 0 <= bump <= 1): scoring against those alone gives
+    # the same choice (a failing candidate's nearest drone is one of them).
+    reach_pairs = np.float32(reach + 2 * radius + pair_margin)
     for i in order:
+        gap = np.linalg.norm(base_np[:, i][None] - placed, axis=-1).min(axis=-1)
+        relevant = np.flatnonzero(mask & (gap < reach_pairs))
+        if near is not None and len(relevant) <= near:
+            idx = np.concatenate([relevant, np.zeros(near - len(relevant), int)])
+            against, live = placed[idx], np.arange(near) < len(relevant)
+        else:
+            against, live = placed, mask
         best, best_pair = None, -np.inf
         for c in range(n_chunks):
-            ok, pair = (np.asarray(a) for a in score(base[:, i], padded[c], placed, mask))
+            ok, pair = (np.asarray(a) for a in score(base[:, i], padded[c], against, live))
             if ok.any():
                 best = c * chunk + int(ok.argmax())
                 break

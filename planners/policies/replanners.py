@@ -95,6 +95,7 @@ def _tsympocnet(plan: Plan, *, steps: int, params: Any, seed: int, learning_rate
     eps = float(final_eps if meta.eps is None else meta.eps)
     l = float(final_l if meta.l is None else meta.l)
     config = base.replace(stages=1, adam_steps=steps, lbfgs_steps=0, warmup=False,
+                          stop_when_clear=False, repair_stages=0,
                           eps0=eps * eps_scale, l0=l, chunk=min(base.chunk, steps),
                           learning_rate=learning_rate, lr_decay=1.0, n_times=n_times)
     # One compiled program for every re-plan; no verification or flight per re-plan

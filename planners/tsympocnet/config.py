@@ -113,6 +113,19 @@ class TSympOCNetConfig:
             (0, 1) ends an Adam stage early after a chunk that lowered the best evaluated
             loss by less than this fraction of it while no constraint is violated at the
             evaluation times (the next stage starts from the best parameters).
+        stop_when_clear: False (published) runs every Adam stage to its end; True ends
+            each Adam stage before the last at the first evaluation at the uniform times
+            where no constraint is violated: before its first step (the stage is then
+            skipped) and after each chunk; the next stage starts from those parameters.
+            For schedules whose early stages only push the drones apart.
+        repair_stages: Adam stages (of `adam_steps` each) run after the last stage only
+            while a constraint is violated: repair stage r has eps = 10^(r+1) x the last
+            stage's eps and the last stage's l, and, like `stop_when_clear`, is skipped if
+            its start violates nothing and ends at the first evaluation that violates
+            nothing. 0 (published) runs none.
+        repair_lr_scale: The repair stages' Adam step as a fraction of the stages' (in
+            (0, 1]): a fresh Adam's first steps move every parameter by about the learning
+            rate, which at the stages' rate undoes much of a converged plan.
     """
 
     n_modules: int = 4
@@ -146,6 +159,9 @@ class TSympOCNetConfig:
     initial_guess: str = "latent"
     guess_fit_steps: int = 4000
     stop_rtol: float | None = None
+    stop_when_clear: bool = False
+    repair_stages: int = 0
+    repair_lr_scale: float = 0.1
 
     def __post_init__(self) -> None:
         _int(self, "n_modules")
@@ -183,6 +199,11 @@ class TSympOCNetConfig:
             if self.stop_rtol >= 1:
                 raise ValueError(f"`stop_rtol` must be None or in (0, 1), got "
                                  f"{self.stop_rtol!r}")
+        object.__setattr__(self, "stop_when_clear",
+                           check_bool("stop_when_clear", self.stop_when_clear))
+        _int(self, "repair_stages", 0)
+        object.__setattr__(self, "repair_lr_scale", check_float(
+            "repair_lr_scale", self.repair_lr_scale, minimum=0, maximum=1, exclusive=True))
         if self.drone_width is not None and self.width is not None:
             raise ValueError(f"`width` ({self.width!r}) and `drone_width` "
                              f"({self.drone_width!r}) cannot both be set: `width` is the rows "
@@ -204,13 +225,20 @@ class TSympOCNetConfig:
     @property
     def total_steps(self) -> int:
         """Adam plus L-BFGS steps of the whole run (warm-up included)."""
-        main = self.stages * (self.adam_steps + self.lbfgs_steps)
+        main = self.stages * (self.adam_steps + self.lbfgs_steps) + (
+            self.repair_stages * self.adam_steps)
         warm = self.stages * (self.warmup_adam_steps + self.lbfgs_steps) if self.warmup else 0
         return main + warm
 
     def schedule(self) -> list[tuple[float, float]]:
         """(eps, l) of every stage: eps_j = eps0 n1^j, l_j = l0 n2^j."""
         return [(self.eps0 * self.n1**j, self.l0 * self.n2**j) for j in range(self.stages)]
+
+    def task_schedule(self) -> list[tuple[float, float]]:
+        """(eps, l) of every stage and then of every repair stage (index stages + r)."""
+        stages = self.schedule()
+        eps, l = stages[-1]
+        return stages + [(eps * 10.0 ** (r + 1), l) for r in range(self.repair_stages)]
 
     def network_width(self, n: int) -> int:
         """l for state dimension n."""

@@ -43,12 +43,15 @@ PRESETS: dict[str, TSympOCNetConfig] = {
         hidden=32, stages=3, adam_steps=4000, learning_rate=3e-3, lr_decay=0.1, eps0=1e-3,
         n1=0.25, lbfgs_steps=0, chunk=500, initial_guess="routes"),
     # Many drones (default from LARGE_SWARM drones): the network (per-drone blocks of 4
-    # rows) first fitted to the optimised bump guess, then 500 steps at eps 1e-4 and 500
-    # at 1e-5 of the cut-off barrier summed over each drone's 8 nearest drones.
+    # rows) first fitted to the optimised bump guess, then 500 steps at eps 1e-5 of the
+    # cut-off barrier summed over each drone's 8 nearest drones, and, only while a pair
+    # still overlaps, up to two repair stages at eps 1e-4 and 1e-3 with a tenth of the
+    # learning rate, each ending at its first clear evaluation (docs/scale.md).
     "fast-large": _PUBLISHED_ROOM.replace(
-        hidden=32, stages=2, adam_steps=500, learning_rate=1e-2, eps0=1e-4, n1=0.1,
-        lbfgs_steps=0, chunk=500, penalty="sum", penalty_cutoff=0.02,
-        initial_guess="optimised", guess_fit_steps=1500, drone_width=4, neighbours=8),
+        hidden=32, stages=1, adam_steps=500, learning_rate=1e-2, eps0=1e-5,
+        lbfgs_steps=0, chunk=50, penalty="sum", penalty_cutoff=0.02,
+        initial_guess="optimised", guess_fit_steps=1500, drone_width=4, neighbours=8,
+        repair_stages=2),
     # The previous default for many drones: full K, all pairs, the roundabout guess, 6000
     # steps at eps 1e-4 (room_swap M = 64: true cost 0.664 in 407 s, docs/scale.md).
     "fast-large-roundabout": _PUBLISHED_ROOM.replace(

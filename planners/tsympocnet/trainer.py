@@ -4,10 +4,12 @@ The run is a list of tasks (``ORIGINAL_CODE.md`` section 4): for each stage j a 
 Adam for ``adam_steps`` steps at (eps_j, l_j) (keeping the best-loss parameters,
 checked on a uniform time grid after every chunk of steps; with ``stop_rtol`` the stage
 ends after a chunk that lowered the best loss by less than that fraction with no
-constraint violated), then ``lbfgs_steps``
+constraint violated; with ``stop_when_clear`` a stage before the last ends, or is
+skipped, at the first evaluation with no constraint violated), then ``lbfgs_steps``
 iterations of ``optax.lbfgs`` on the loss at uniform times starting from the best
-parameters. With ``warmup`` the first-order problem w' = u is solved first (same
-schedule, its own network); its boundary velocities u(0), u(T) seed the Newtonian
+parameters; after the last stage, ``repair_stages`` Adam stages at a raised eps that run
+only while a constraint is violated. With ``warmup`` the first-order problem w' = u is
+solved first (same schedule, its own network); its boundary velocities u(0), u(T) seed the Newtonian
 problem and move linearly to the scenario's over the stages (the last stage is the
 true problem). The published 2-D code never fired this loading; here it runs
 wherever ``warmup`` is set.
@@ -65,6 +67,7 @@ class StageData(NamedTuple):
     latent: LatentTrajectory
     eps: jax.Array
     l: jax.Array
+    lr_scale: jax.Array  # Adam's step is scaled by this (``repair_lr_scale`` in a repair)
 
 
 class TrainState(NamedTuple):
@@ -79,7 +82,7 @@ class TrainState(NamedTuple):
     loss: jax.Array
     h_min: jax.Array
     finite: jax.Array
-    stopped: jax.Array  # the task ended before its last step (``stop_rtol``)
+    stopped: jax.Array  # ended before its last step (``stop_rtol``, ``stop_when_clear``)
 
 
 class TrainResult(NamedTuple):
@@ -136,6 +139,7 @@ class Trainer:
         t = jnp.where(evaluate, self.eval_times, t)
         (loss, h_min), grads = jax.value_and_grad(self._loss, has_aux=True)(state.params, data, t)
         updates, opt_state = self.adam.update(grads, state.opt_state, state.params)
+        updates = jax.tree_util.tree_map(lambda u: u * data.lr_scale, updates)
         params = optax.apply_updates(state.params, updates)
         ok = jnp.isfinite(loss) & jnp.isfinite(optax.tree.norm(grads))
         return _commit(state, ok, active, params, opt_state, key, loss, h_min), (loss, h_min)
@@ -202,7 +206,8 @@ class Trainer:
     def stage_data(self, problem: ControlProblem, eps: float, l: float) -> StageData:
         """Stage inputs for `problem`'s boundary (same shapes for every stage)."""
         latent = solve_latent(problem, self.config.latent_grid, self.dtype)
-        return StageData(latent, jnp.asarray(eps, self.dtype), jnp.asarray(l, self.dtype))
+        return StageData(latent, jnp.asarray(eps, self.dtype), jnp.asarray(l, self.dtype),
+                         jnp.asarray(1.0, self.dtype))
 
 
 def _commit(state: TrainState, ok: jax.Array, active: jax.Array | bool, params: Any,
@@ -243,7 +248,8 @@ class ResumePoint(NamedTuple):
 
 
 def plan_tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[TrainTask]:
-    """The run's tasks in order: per phase (warm-up first) and stage, Adam then L-BFGS."""
+    """The run's tasks in order: per phase (warm-up first) and stage, Adam then L-BFGS,
+    then the phase's repair stages (``repair_stages``)."""
     tasks = []
     phases = (("warmup", config.warmup_adam_steps),) if with_warmup else ()
     for phase, adam_steps in (*phases, ("main", config.adam_steps)):
@@ -252,6 +258,9 @@ def plan_tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[TrainTask]:
                 tasks.append(TrainTask(phase, j, "adam", adam_steps))
             if config.lbfgs_steps:
                 tasks.append(TrainTask(phase, j, "lbfgs", config.lbfgs_steps))
+        if adam_steps:  # repair stages: each runs only while a constraint is violated
+            tasks += [TrainTask(phase, config.stages + r, "adam", adam_steps)
+                      for r in range(config.repair_stages)]
     return tasks
 
 
@@ -270,19 +279,23 @@ def _stage_problem(problem: ControlProblem, stage: int, stages: int,
 
 def task_data(trainer: Trainer, task: TrainTask, warm: list[Any] | None) -> StageData:
     """The stage inputs of `task`: the warm-up problem as is, the main one's moved boundary."""
-    eps, l = trainer.config.schedule()[task.stage]
-    return trainer.stage_data(_task_problem(trainer, task.phase, task.stage, warm), eps, l)
+    eps, l = trainer.config.task_schedule()[task.stage]
+    data = trainer.stage_data(_task_problem(trainer, task.phase, task.stage, warm), eps, l)
+    if task.stage < trainer.config.stages:
+        return data
+    return data._replace(lr_scale=jnp.asarray(trainer.config.repair_lr_scale, trainer.dtype))
 
 
 def _task_problem(trainer: Trainer, phase: str, stage: int,
                   warm: list[Any] | None) -> ControlProblem:
+    stages = trainer.config.stages  # a repair stage keeps the last stage's boundary
     return (trainer.problem if phase == "warmup" else
-            _stage_problem(trainer.problem, stage, trainer.config.stages, warm))
+            _stage_problem(trainer.problem, min(stage, stages - 1), stages, warm))
 
 
 def _history_entry(task: TrainTask, state: TrainState, config: TSympOCNetConfig,
                    start: float) -> dict[str, Any]:
-    eps, l = config.schedule()[task.stage]
+    eps, l = config.task_schedule()[task.stage]
     return {"phase": task.phase, "stage": task.stage, "kind": task.kind,
             "step": int(state.step), "stopped_early": bool(state.stopped),
             "loss": float(state.loss),
@@ -308,7 +321,8 @@ def _stop_early(best_before: float, best_after: float, h_min: float, rtol: float
 
 
 def _task_result(state: TrainState) -> Any:
-    """A finished task's parameters: the best evaluated ones if any was finite."""
+    """A finished task's parameters: the best evaluated ones if any was finite (a task
+    skipped by ``stop_when_clear`` evaluated none: its entry parameters)."""
     return state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
 
 
@@ -320,20 +334,36 @@ def _run_task(tr: Trainer, index: int, task: TrainTask, state: TrainState,
     chunk, chunk_len = ((tr.adam_chunk, tr.adam_chunk_len) if task.kind == "adam"
                         else (tr.lbfgs_chunk, tr.lbfgs_chunk_len))
     rtol = tr.config.stop_rtol if task.kind == "adam" else None
-    while int(state.step) < task.steps and not bool(state.stopped):
-        before, best_before = int(state.step), float(state.best_loss)
-        state = chunk(state, data, jnp.asarray(min(chunk_len, task.steps - before), jnp.int32))
-        _check_finite(state, task, tr.config)
-        if rtol is not None and int(state.step) < task.steps and _stop_early(
-                best_before, float(state.best_loss), float(state.h_min), rtol):
-            state = state._replace(stopped=jnp.asarray(True))
-        ran = int(state.step) - before
-        done += ran
+    stages = tr.config.stages
+    until_clear = task.kind == "adam" and (task.stage >= stages or (
+        tr.config.stop_when_clear and task.stage < stages - 1))
+
+    def tell(ran: int) -> None:
         report = ChunkDone(index, task, state, _history_entry(task, state, tr.config, start),
                            ran, done, int(state.step) >= task.steps or bool(state.stopped),
                            warm)
         for obs in observers:
             obs.on_chunk(report)
+
+    if until_clear and int(state.step) == 0 and not bool(state.stopped):
+        loss, h_min = tr.evaluate(state.params, data)  # clear on entry: skip the stage
+        if float(h_min) >= 0.0:
+            state = state._replace(stopped=jnp.asarray(True), loss=loss, h_min=h_min)
+            tell(0)
+    while int(state.step) < task.steps and not bool(state.stopped):
+        before, best_before = int(state.step), float(state.best_loss)
+        state = chunk(state, data, jnp.asarray(min(chunk_len, task.steps - before), jnp.int32))
+        _check_finite(state, task, tr.config)
+        if int(state.step) < task.steps:
+            if until_clear and float(state.h_min) >= 0.0:
+                # the evaluation (h_min) was of the current parameters: they are the result
+                state = state._replace(stopped=jnp.asarray(True), best_params=state.params)
+            elif rtol is not None and _stop_early(best_before, float(state.best_loss),
+                                                  float(state.h_min), rtol):
+                state = state._replace(stopped=jnp.asarray(True))
+        ran = int(state.step) - before
+        done += ran
+        tell(ran)
     return state, done
 
 

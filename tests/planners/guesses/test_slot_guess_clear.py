@@ -53,6 +53,22 @@ def test_slots_route_a_3d_column_of_drones_past_a_box_with_the_margins():
     assert np.linalg.norm(offsets, axis=-1).max() <= reach + 1e-9
 
 
+@pytest.mark.parametrize("near", [2, 5])
+def test_scoring_against_nearby_drones_only_chooses_the_same_offsets(near):
+    """The pre-filter (placed drones that can reach a candidate) changes no choice: the
+    offsets equal those scored against every placed drone, both when the nearby drones
+    fit in `near` slots and when they do not (the fallback to all)."""
+    swarm = make_scenario("swarm3d")
+    s = Scenario(name="part", dim=3, horizon=10.0, radius=0.2, starts=swarm.starts[:24],
+                 goals=swarm.goals[:24], obstacles=swarm.obstacles)
+    args = (*_ends(s), s.horizon, s.geometry(), s.radius)
+    full, misses_full = slot_offsets(*args, near=None)
+    part, misses = slot_offsets(*args, near=near)
+    np.testing.assert_array_equal(part, full)
+    assert misses == misses_full
+    assert np.abs(full).sum() > 0, "every drone kept its straight line: nothing was scored"
+
+
 def test_slots_leave_free_drones_on_their_straight_lines():
     s = make_scenario("room_swap", n_agents=8)
     far = Scenario(name="two", dim=2, horizon=10.0, radius=0.02, room=s.room,
@@ -74,10 +90,11 @@ def test_slots_report_drones_they_cannot_place():
     assert misses == 1 and offsets.shape == (2, 2)
 
 
-@pytest.mark.parametrize("kwargs", [{"spacing": 0.0}, {"reach": -1.0}, {"spacing": np.nan}])
+@pytest.mark.parametrize("kwargs", [{"spacing": 0.0}, {"reach": -1.0}, {"spacing": np.nan},
+                                    {"near": 0}, {"near": 1.5}])
 def test_bad_lattice_is_rejected(kwargs):
     s = make_scenario("room_swap", n_agents=8)
-    with pytest.raises(ValueError, match="spacing|reach"):
+    with pytest.raises((TypeError, ValueError), match="spacing|reach|near"):
         slot_offsets(*_ends(s), s.horizon, s.geometry(), s.radius, **kwargs)
 
 

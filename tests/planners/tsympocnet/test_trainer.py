@@ -9,7 +9,19 @@ import pytest
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.loss import tsympocnet_model
-from planners.tsympocnet.trainer import Trainer, TrainingDivergedError, plan_tasks, run_tasks, train
+from planners.tsympocnet.trainer import (
+    StageData,
+    Trainer,
+    TrainingDivergedError,
+    TrainState,
+    TrainTask,
+    _run_task,
+    _task_result,
+    plan_tasks,
+    run_tasks,
+    task_data,
+    train,
+)
 from tsymp_env.builtins import make_scenario
 from tsymp_env.scenario import Scenario
 
@@ -241,3 +253,182 @@ def test_bad_stop_rtol_is_refused(bad, match):
         TINY.replace(stop_rtol=bad)
     assert TINY.replace(stop_rtol=0.25).stop_rtol == 0.25
     assert TSympOCNetConfig.from_dict(TINY.replace(stop_rtol=0.25).to_dict()).stop_rtol == 0.25
+
+
+def _clear(entry):
+    return entry["h_min"] >= 0.0
+
+
+# 33 evaluation times include t = T/2, where the straight lines of the four drones meet
+# (TINY's 16 miss it, and the start would look clear).
+CROSSING = TINY.replace(n_times=33)
+
+
+class _Scripted:
+    """A trainer stand-in: its evaluations and chunks report scripted least clearances (a
+    chunk adds 1 to the parameter), so the stopping rules are checked step by step."""
+
+    def __init__(self, config, entry, chunks):
+        self.config, self.problem, self.adam_chunk_len = config, None, config.chunk
+        self.dtype = jnp.float32
+        self.entry, self.chunks, self.evaluations = list(entry), list(chunks), 0
+
+    def stage_data(self, problem, eps, l):
+        return StageData(None, jnp.asarray(eps), jnp.asarray(l), jnp.asarray(1.0))
+
+    def evaluate(self, params, data):
+        self.evaluations += 1
+        return jnp.asarray(1.0), jnp.asarray(self.entry.pop(0))
+
+    def adam_chunk(self, state, data, n_active):
+        return state._replace(params=state.params + 1.0, step=state.step + n_active,
+                              loss=jnp.asarray(1.0), best_loss=jnp.asarray(1.0),
+                              h_min=jnp.asarray(self.chunks.pop(0)))
+
+
+def _scripted_run(cfg, stage, entry=(), chunks=()):
+    """(steps run, stopped, result parameter, evaluations, chunks left) of one Adam task."""
+    fake = _Scripted(cfg, entry, chunks)
+    z = jnp.asarray(0.0)
+    state = TrainState(params=z, opt_state=None, key=jax.random.PRNGKey(0),
+                       step=jnp.asarray(0), best_params=z, best_loss=jnp.asarray(jnp.inf),
+                       loss=z, h_min=jnp.asarray(jnp.inf), finite=jnp.asarray(True),
+                       stopped=jnp.asarray(False))
+    task = TrainTask("main", stage, "adam", cfg.adam_steps)
+    state, done = _run_task(fake, 0, task, state, None, [], 0, 0.0)
+    return (int(state.step), bool(state.stopped), float(_task_result(state)),
+            fake.evaluations, len(fake.chunks))
+
+
+def test_stop_when_clear_ends_an_early_stage_at_its_first_clear_evaluation():
+    cfg = TINY.replace(stages=2, adam_steps=50, chunk=10, stop_when_clear=True)
+    # violated on entry and after the first chunk, clear after the second: stops there,
+    # and hands on the clear parameters (two chunks: 2.0), not the best-loss ones
+    assert _scripted_run(cfg, 0, [-0.1], [-0.05, 0.01, 0.02, 0.03, 0.04]) == (20, True, 2.0, 1, 3)
+    # clear on entry: skipped, no chunk run, the entry parameters handed on
+    assert _scripted_run(cfg, 0, [0.0], [-1.0] * 5) == (0, True, 0.0, 1, 5)
+    # the last stage is not affected: every chunk runs, no entry evaluation
+    assert _scripted_run(cfg, 1, [], [0.01] * 5)[:2] == (50, False)
+    # without the option the first stage runs to its end too
+    off = cfg.replace(stop_when_clear=False)
+    assert _scripted_run(off, 0, [], [0.01] * 5)[:2] == (50, False)
+
+
+def test_a_repair_stage_runs_only_while_violated_with_or_without_stop_when_clear():
+    for flag in (False, True):
+        cfg = TINY.replace(stages=2, adam_steps=30, chunk=10, repair_stages=2,
+                           stop_when_clear=flag)
+        assert _scripted_run(cfg, 2, [0.001], [-1.0] * 3) == (0, True, 0.0, 1, 3)
+        assert _scripted_run(cfg, 2, [-0.1], [-0.1, 0.0, 0.1]) == (20, True, 2.0, 1, 1)
+        # still violated after its budget: it ends there, like any stage
+        assert _scripted_run(cfg, 3, [-0.1], [-0.1] * 3)[:2] == (30, False)
+
+
+def test_stop_when_clear_skips_a_stage_whose_start_is_clear():
+    """No constraint at all: every start is clear, so each stage before the last is skipped
+    (one entry at step 0) and the last stage runs; the skipped stage hands on its start."""
+    prob = ControlProblem.from_scenario(_free_scenario())
+    cfg = TINY.replace(stages=3, stop_when_clear=True)
+    result = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(0))
+    assert [(h["stage"], h["step"], h["stopped_early"]) for h in result.history[:2]] == [
+        (0, 0, True), (1, 0, True)]
+    assert [h["step"] for h in result.history[2:]] == [10, 20, 30, 40]
+    assert result.iterations == 40
+
+
+def test_repair_stages_follow_the_last_stage_at_raised_eps_and_run_only_while_violated():
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    cfg = CROSSING.replace(stages=2, adam_steps=100, eps0=1e-5, n1=0.1, repair_stages=2,
+                       learning_rate=1e-2, repair_lr_scale=0.5)
+    tasks = plan_tasks(cfg, with_warmup=False)
+    assert [(t.stage, t.kind, t.steps) for t in tasks] == [
+        (0, "adam", 100), (1, "adam", 100), (2, "adam", 100), (3, "adam", 100)]
+    eps_last = cfg.schedule()[-1][0]
+    assert cfg.task_schedule()[2:] == [(eps_last * 10, cfg.l0), (eps_last * 100, cfg.l0)]
+    assert cfg.total_steps == 400
+    tr = Trainer(tsympocnet_model(prob, cfg), prob, cfg)
+    repair = tasks[2:]
+    # a violated start (the straight lines): the first repair runs until clear
+    init = tr.model.init(jax.random.PRNGKey(0))
+    rec = []
+    run_tasks({"main": tr}, repair, key=jax.random.PRNGKey(1), init_params=init,
+              observers=[_EntryLog(rec)])
+    first = [h for h in rec if h["stage"] == 2]
+    assert first[0]["step"] > 0 and first[0]["eps"] == pytest.approx(eps_last * 10)
+    assert not any(_clear(h) for h in first[:-1])
+    if _clear(first[-1]):  # it cleared: the second repair is skipped at its start
+        assert [(h["stage"], h["step"]) for h in rec if h["stage"] == 3] == [(3, 0)]
+    else:
+        assert first[-1]["step"] == 100 and any(h["stage"] == 3 and h["step"] > 0 for h in rec)
+    # a clear start: every repair is skipped and hands on its start unchanged
+    free = ControlProblem.from_scenario(_free_scenario())
+    tr_free = Trainer(tsympocnet_model(free, cfg), free, cfg)
+    init = tr_free.model.init(jax.random.PRNGKey(0))
+    rec = []
+    params, _ = run_tasks({"main": tr_free}, repair, key=jax.random.PRNGKey(1),
+                          init_params=init, observers=[_EntryLog(rec)])
+    assert [(h["stage"], h["step"], h["stopped_early"]) for h in rec] == [
+        (2, 0, True), (3, 0, True)]
+    _assert_same_params(params, init)
+
+
+class _EntryLog:
+    """An observer that keeps each chunk's history entry."""
+
+    def __init__(self, entries):
+        self.entries = entries
+
+    def start(self, run):
+        pass
+
+    def on_chunk(self, chunk):
+        self.entries.append(chunk.entry)
+
+    def close(self):
+        pass
+
+
+def test_a_repair_step_is_the_adam_step_scaled_by_repair_lr_scale():
+    with jax.enable_x64(True):  # float64: the parameter update is far above rounding
+        prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+        cfg = TINY.replace(repair_stages=1, repair_lr_scale=0.25, dtype="float64")
+        tr = Trainer(tsympocnet_model(prob, cfg), prob, cfg)
+        state = tr.init_state(tr.model.init(jax.random.PRNGKey(0)), "adam",
+                              jax.random.PRNGKey(1))
+        tasks = plan_tasks(cfg, with_warmup=False)
+        stage, repair = task_data(tr, tasks[-2], None), task_data(tr, tasks[-1], None)
+        assert float(stage.lr_scale) == 1.0 and float(repair.lr_scale) == 0.25
+        full, _ = tr.step(state, stage)
+        scaled, _ = tr.step(state, repair._replace(eps=stage.eps))
+        moved = 0.0
+        for p0, a, b in zip(*(jax.tree_util.tree_leaves(x) for x in
+                              (state.params, full.params, scaled.params))):
+            step = np.asarray(a) - np.asarray(p0)
+            np.testing.assert_allclose(np.asarray(b) - np.asarray(p0), 0.25 * step,
+                                       rtol=1e-9, atol=1e-15)
+            moved = max(moved, float(np.abs(step).max()))
+        assert moved > 1e-6
+
+
+def test_resume_inside_a_repair_stage_equals_uninterrupted(tmp_path):
+    prob = ControlProblem.from_scenario(make_scenario("room_swap", n_agents=4))
+    cfg = CROSSING.replace(stages=1, adam_steps=30, eps0=1e-9, repair_stages=2)
+    full = train(prob, cfg, tsympocnet_model, key=jax.random.PRNGKey(2))
+    assert any(h["stage"] == 1 and h["step"] > 10 for h in full.history), \
+        "the first repair ended within one chunk: no interruption inside it to test"
+    resumed = _resume_after(prob, cfg, jax.random.PRNGKey(2), tmp_path,
+                            lambda entry, count: entry["stage"] == 1 and entry["step"] == 10)
+    _assert_same_params(full.params, resumed.params)
+    assert [h["step"] for h in resumed.history] == [h["step"] for h in full.history]
+
+
+@pytest.mark.parametrize("field, bad, match", [
+    ("stop_when_clear", 1, "stop_when_clear.*bool"),
+    ("repair_stages", -1, "repair_stages"), ("repair_stages", 1.5, "repair_stages"),
+    ("repair_lr_scale", 0.0, "repair_lr_scale"), ("repair_lr_scale", 1.5, "repair_lr_scale"),
+    ("repair_lr_scale", "0.1", "repair_lr_scale")])
+def test_bad_stop_when_clear_and_repair_fields_are_refused(field, bad, match):
+    with pytest.raises((TypeError, ValueError), match=match):
+        TINY.replace(**{field: bad})
+    good = TINY.replace(stop_when_clear=True, repair_stages=2, repair_lr_scale=0.5)
+    assert TSympOCNetConfig.from_dict(good.to_dict()) == good
