@@ -69,11 +69,11 @@ PRESETS: dict[str, TSympOCNetConfig] = {
 # Many drones where obstacles block the straight lines (default of the 3-D swarm): the
 # slot guess improved by the optimised bump guess (penalty from weight 1e3, kept clear),
 # the network in per-drone blocks of 4 rows, the barrier over each drone's 8 nearest
-# drones; fast-swarm3d's training otherwise. swarm3d, seed 0: cost 43.41 (true 44.59),
-# feasible and flown clear, 206.6 s, where fast-swarm3d took 608 s for 47.69 (docs/scale.md).
+# drones; one stage of fast-swarm3d's decaying Adam, then repair stages while anything
+# overlaps (as fast-large). docs/scale.md has the swarm3d numbers.
 PRESETS["fast-swarm3d-large"] = PRESETS["fast-swarm3d"].replace(
-    adam_steps=500, initial_guess="optimised", guess_fit_steps=1500,
-    drone_width=4, neighbours=8)
+    stages=1, adam_steps=500, chunk=50, repair_stages=2, initial_guess="optimised",
+    guess_fit_steps=1500, drone_width=4, neighbours=8)
 # Four drones round the circle (default of `tsymp plan --scenario four_agents`): the
 # published four-agent hyper-parameters at half the steps, started from the roundabout
 # guess (the rotating class) instead of the warm-up, with the "sum" penalty, under which
