@@ -12,6 +12,7 @@ Usage:
     python benchmarks/scale.py --methods ipopt --scenarios room_swap_8,room_swap_16,maze
     python benchmarks/scale.py --methods tsympocnet,pinn --scenarios room_swap_8 --seeds 0,1,2
     python benchmarks/scale.py --table            # print the stored table only
+    python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --polish 900
     python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 --neighbours 8
     python benchmarks/scale.py --methods tsympocnet --scenarios room_swap_64 \
         --set '{"drone_width": 4, "neighbours": 8}'
@@ -82,6 +83,36 @@ def planner_of(method: str, seed: int, time_limit: float, preset: str | None,
     return make_planner(base, preset=preset, seed=seed, **options)
 
 
+def polish_row(plan: Any, scenario: Any, seed: int, seconds: float) -> dict[str, Any]:
+    """IPOPT warm-started from `plan` for at most `seconds`: its cost and clearance."""
+    from planners.registry import make_planner
+
+    started = time.perf_counter()
+    polished, _ = make_planner("ipopt", seed=seed, time_limit=seconds).plan(scenario, plan)
+    meta = polished.meta
+    return {"polish_cost_true": meta.metric("cost_true"),
+            "polish_min_pair_clearance": meta.metric("min_pair_clearance"),
+            "polish_status": str(meta.metric("status", "-")),
+            "polish_s": time.perf_counter() - started, "polish_limit_s": seconds}
+
+
+def format_polish(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of the rows that were polished (``--polish``)."""
+    lines = ["| scenario | method (preset) | seed | cost_true | IPOPT polish: cost_true | "
+             "polish / plan | polish D | polish status | polish (s) |", "|" + "---|" * 9]
+    for r in rows:
+        if r.get("polish_cost_true") is None and r.get("polish_status") is None:
+            continue
+        ratio = (r["polish_cost_true"] / r["cost_true"]) if r.get("polish_cost_true") \
+            and r.get("cost_true") else None
+        lines.append(f"| {r['scenario']} | {r['method']} ({r.get('preset')}) | {r['seed']} | "
+                     f"{_fmt(r.get('cost_true'), '.4f')} | "
+                     f"{_fmt(r.get('polish_cost_true'), '.4f')} | {_fmt(ratio, '.3f')} | "
+                     f"{_fmt(r.get('polish_min_pair_clearance'), '.2e')} | "
+                     f"{r.get('polish_status', '-')} | {_fmt(r.get('polish_s'), '.0f')} |")
+    return "\n".join(lines)
+
+
 def preset_name(preset: str | None, scenario: Any) -> str:
     """`preset`, or the default preset of `scenario` without one."""
     from planners.tsympocnet.presets import default_preset
@@ -126,11 +157,13 @@ def straight_line_bound(scenario: Any) -> float:
 
 def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
             preset: str | None, plans_dir: str | None = None,
-            overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+            overrides: dict[str, Any] | None = None, polish_s: float = 0.0) -> dict[str, Any]:
     """Runs one plan in this process and returns its row (called in the subprocess).
 
     With `plans_dir`, the plan is saved there as ``<method>_<scenario>_<seed>.npz`` with
-    an animation beside it (``.gif``).
+    an animation beside it (``.gif``). With `polish_s` > 0 (not for IPOPT itself), IPOPT
+    is then warm-started from the plan for at most that many seconds: the nearby local
+    optimum's cost, the row's ``polish_*`` fields.
     """
     import jax
 
@@ -156,7 +189,9 @@ def run_one(method: str, scenario_name: str, seed: int, time_limit: float,
         plan = judge_plan(plan, scenario).plan
     meta = plan.meta
     flight = meta.metric("flight") or {}
-    return {"method": method, "scenario": scenario_name, "seed": seed,
+    polish = polish_row(plan, scenario, seed, polish_s) if polish_s > 0 and method != "ipopt" \
+        else {}
+    return {**polish, "method": method, "scenario": scenario_name, "seed": seed,
             "preset": preset if meta.preset is None else meta.preset,
             "n_agents": scenario.n_agents, "cost": meta.metric("cost"),
             "cost_true": meta.metric("cost_true"), "bound": straight_line_bound(scenario),
@@ -200,24 +235,25 @@ def check_device(device: str) -> None:
 
 def run_isolated(method: str, scenario_name: str, seed: int, time_limit: float,
                  preset: str | None, slack: float, plans_dir: str | None = None,
-                 overrides: dict[str, Any] | None = None, device: str = "cpu"
-                 ) -> dict[str, Any]:
-    """`run_one` in a subprocess on `device`, killed after `time_limit` + `slack` seconds."""
+                 overrides: dict[str, Any] | None = None, device: str = "cpu",
+                 polish_s: float = 0.0) -> dict[str, Any]:
+    """`run_one` in a subprocess on `device`, killed after `time_limit` + `polish_s` +
+    `slack` seconds."""
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "row.json")
         cmd = [sys.executable, os.path.abspath(__file__), "--_worker", out, method,
                scenario_name, str(seed), str(time_limit), preset or "", plans_dir or "",
-               json.dumps(overrides or {})]
+               json.dumps(overrides or {}), str(polish_s)]
         failed = {"method": method, "scenario": scenario_name, "seed": seed,
                   "preset": preset, "neighbours": (overrides or {}).get("neighbours"),
                   "overrides": overrides or {}, "device": device}
-        started = time.perf_counter()
+        started, limit = time.perf_counter(), time_limit + polish_s + slack
         try:
-            proc = subprocess.run(cmd, env=_env(device), timeout=time_limit + slack, cwd=ROOT,
+            proc = subprocess.run(cmd, env=_env(device), timeout=limit, cwd=ROOT,
                                   capture_output=True, text=True)
         except subprocess.TimeoutExpired:
             return {**failed, "runtime_s": time.perf_counter() - started,
-                    "status": f"killed after {time_limit + slack:.0f} s (time limit)"}
+                    "status": f"killed after {limit:.0f} s (time limit)"}
         if proc.returncode != 0 or not os.path.exists(out):
             tail = (proc.stderr or proc.stdout).strip().splitlines()[-3:]
             return {**failed, "runtime_s": time.perf_counter() - started,
@@ -323,9 +359,9 @@ def parse_overrides(text: str | None, neighbours: int | None) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv and argv[0] == "--_worker":
-        out, method, scenario, seed, limit, preset, plans_dir, overrides = argv[1:9]
+        out, method, scenario, seed, limit, preset, plans_dir, overrides, polish = argv[1:10]
         row = run_one(method, scenario, int(seed), float(limit), preset or None,
-                      plans_dir or None, json.loads(overrides))
+                      plans_dir or None, json.loads(overrides), float(polish))
         with open(out, "w", encoding="utf-8") as f:
             json.dump(row, f)
         return 0
@@ -351,11 +387,19 @@ def main(argv: list[str] | None = None) -> int:
                              "'{\"drone_width\": 4, \"neighbours\": 8}'")
     parser.add_argument("--device", choices=sorted(DEVICES), default="cpu",
                         help="where JAX runs the plans (gpu needs JAX with CUDA)")
+    parser.add_argument("--polish", type=float, default=0.0, metavar="S",
+                        help="network methods: then warm-start IPOPT from each plan for at "
+                             "most S seconds (the nearby local optimum, columns polish_*)")
     parser.add_argument("--table", action="store_true", help="print the stored table only")
     args = parser.parse_args(argv)
     if args.table:
-        print(format_table(_load(args.out)))
+        rows = _load(args.out)
+        print(format_table(rows))
+        if any("polish_s" in r for r in rows):
+            print("\n" + format_polish(rows))
         return 0
+    if args.polish < 0:
+        raise SystemExit(f"--polish must be a number of seconds >= 0, got {args.polish}")
     if args.quick:
         methods, scenarios, seeds, limit = ["ipopt"], ["room_swap_8"], [0], 60.0
     else:
@@ -378,14 +422,16 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"running {method} on {scenario} (seed {seed}, limit {limit:.0f} s, "
                       f"{args.device}, load {load:.1f}) ...", flush=True)
                 row = run_isolated(method, scenario, seed, limit, args.preset, args.slack,
-                                   args.plans_dir, overrides, args.device)
+                                   args.plans_dir, overrides, args.device, args.polish)
                 row["load_before"], row["load_after"] = load, os.getloadavg()[0]
                 rows = [r for r in _load(args.out) if _key(r) != _key(row)] + [row]
                 _save(args.out, rows)
                 print(format_table([row]).splitlines()[-1], flush=True)
-    print(format_table([r for r in rows if r["scenario"] in scenarios
-                        and r["method"] in methods and overrides_of(r) == overrides
-                        and r.get("device", "cpu") == args.device]))
+    shown = [r for r in rows if r["scenario"] in scenarios and r["method"] in methods
+             and overrides_of(r) == overrides and r.get("device", "cpu") == args.device]
+    print(format_table(shown))
+    if args.polish > 0:
+        print("\n" + format_polish(shown))
     return 0
 
 
