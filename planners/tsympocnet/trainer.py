@@ -9,9 +9,9 @@ skipped, at the first evaluation with no constraint violated), then ``lbfgs_step
 iterations of ``optax.lbfgs`` on the loss at uniform times starting from the best
 parameters; after the last stage, ``repair_stages`` Adam stages at a raised eps that run
 only while a constraint is violated. With ``warmup`` the first-order problem w' = u is
-solved first (same schedule, its own network); its boundary velocities u(0), u(T) seed the Newtonian
-problem and move linearly to the scenario's over the stages (the last stage is the
-true problem). The published 2-D code never fired this loading; here it runs
+solved first (same schedule, its own network); its boundary velocities u(0), u(T) seed
+the Newtonian problem and move linearly to the scenario's over the stages (the last
+stage is the true problem). The published 2-D code never fired this loading; here it runs
 wherever ``warmup`` is set.
 
 Each chunk of steps is one ``jax.lax.scan`` inside one jitted call whose inputs keep
@@ -354,13 +354,14 @@ def _run_task(tr: Trainer, index: int, task: TrainTask, state: TrainState,
         before, best_before = int(state.step), float(state.best_loss)
         state = chunk(state, data, jnp.asarray(min(chunk_len, task.steps - before), jnp.int32))
         _check_finite(state, task, tr.config)
-        if int(state.step) < task.steps:
-            if until_clear and float(state.h_min) >= 0.0:
-                # the evaluation (h_min) was of the current parameters: they are the result
-                state = state._replace(stopped=jnp.asarray(True), best_params=state.params)
-            elif rtol is not None and _stop_early(best_before, float(state.best_loss),
-                                                  float(state.h_min), rtol):
-                state = state._replace(stopped=jnp.asarray(True))
+        more = int(state.step) < task.steps
+        if until_clear and float(state.h_min) >= 0.0:
+            # the evaluation (h_min) was of the current parameters: they are the result,
+            # also after the task's last chunk (not an earlier best-loss one that overlaps)
+            state = state._replace(stopped=jnp.asarray(more), best_params=state.params)
+        elif more and rtol is not None and _stop_early(best_before, float(state.best_loss),
+                                                       float(state.h_min), rtol):
+            state = state._replace(stopped=jnp.asarray(True))
         ran = int(state.step) - before
         done += ran
         tell(ran)

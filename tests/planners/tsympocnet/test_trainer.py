@@ -322,6 +322,8 @@ def test_a_repair_stage_runs_only_while_violated_with_or_without_stop_when_clear
         assert _scripted_run(cfg, 2, [-0.1], [-0.1, 0.0, 0.1]) == (20, True, 2.0, 1, 1)
         # still violated after its budget: it ends there, like any stage
         assert _scripted_run(cfg, 3, [-0.1], [-0.1] * 3)[:2] == (30, False)
+        # clear only after its last chunk: those parameters (3.0) are its result
+        assert _scripted_run(cfg, 2, [-0.1], [-0.1, -0.1, 0.0]) == (30, False, 3.0, 1, 0)
 
 
 def test_stop_when_clear_skips_a_stage_whose_start_is_clear():
