@@ -249,7 +249,7 @@ class ResumePoint(NamedTuple):
 
 def plan_tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[TrainTask]:
     """The run's tasks in order: per phase (warm-up first) and stage, Adam then L-BFGS,
-    then the phase's repair stages (``repair_stages``)."""
+    then the main phase's repair stages (``repair_stages``)."""
     tasks = []
     phases = (("warmup", config.warmup_adam_steps),) if with_warmup else ()
     for phase, adam_steps in (*phases, ("main", config.adam_steps)):
@@ -258,7 +258,7 @@ def plan_tasks(config: TSympOCNetConfig, with_warmup: bool) -> list[TrainTask]:
                 tasks.append(TrainTask(phase, j, "adam", adam_steps))
             if config.lbfgs_steps:
                 tasks.append(TrainTask(phase, j, "lbfgs", config.lbfgs_steps))
-        if adam_steps:  # repair stages: each runs only while a constraint is violated
+        if adam_steps and phase == "main":  # repairs: each runs only while violated
             tasks += [TrainTask(phase, config.stages + r, "adam", adam_steps)
                       for r in range(config.repair_stages)]
     return tasks

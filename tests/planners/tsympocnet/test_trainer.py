@@ -345,6 +345,9 @@ def test_repair_stages_follow_the_last_stage_at_raised_eps_and_run_only_while_vi
     tasks = plan_tasks(cfg, with_warmup=False)
     assert [(t.stage, t.kind, t.steps) for t in tasks] == [
         (0, "adam", 100), (1, "adam", 100), (2, "adam", 100), (3, "adam", 100)]
+    warm = plan_tasks(cfg.replace(warmup=True), with_warmup=True)
+    assert [(t.phase, t.stage) for t in warm if t.stage >= cfg.stages] == [("main", 2),
+                                                                          ("main", 3)]
     eps_last = cfg.schedule()[-1][0]
     assert cfg.task_schedule()[2:] == [(eps_last * 10, cfg.l0), (eps_last * 100, cfg.l0)]
     assert cfg.total_steps == 400
