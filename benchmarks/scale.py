@@ -101,7 +101,7 @@ def format_polish(rows: list[dict[str, Any]]) -> str:
     lines = ["| scenario | method (preset) | seed | cost_true | IPOPT polish: cost_true | "
              "polish / plan | polish D | polish status | polish (s) |", "|" + "---|" * 9]
     for r in rows:
-        if r.get("polish_cost_true") is None and r.get("polish_status") is None:
+        if "polish_status" not in r:  # not polished
             continue
         ratio = (r["polish_cost_true"] / r["cost_true"]) if r.get("polish_cost_true") \
             and r.get("cost_true") else None
@@ -395,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.table:
         rows = _load(args.out)
         print(format_table(rows))
-        if any("polish_s" in r for r in rows):
+        if any("polish_status" in r for r in rows):
             print("\n" + format_polish(rows))
         return 0
     if args.polish < 0:

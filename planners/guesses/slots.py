@@ -80,7 +80,8 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
     if near is not None:
         near = check_int("near", near, minimum=1)
     tau = np.linspace(0.0, 1.0, n_times)
-    base = jnp.asarray(hermite_paths(w0, wT, v0, vT, horizon, tau)[0], jnp.float32)
+    base_np = hermite_paths(w0, wT, v0, vT, horizon, tau)[0].astype(np.float32)
+    base = jnp.asarray(base_np)
     bump = jnp.asarray(np.sin(np.pi * tau) ** 2, jnp.float32)
     lattice = _lattice_offsets(dim, spacing, reach)
     n_chunks = -(-len(lattice) // chunk)
@@ -103,7 +104,6 @@ def slot_offsets(w0: np.ndarray, wT: np.ndarray, v0: np.ndarray, vT: np.ndarray,
 
     straight = np.asarray(jax.jit(lambda p: jnp.min(free(p), axis=0))(base))
     order = np.argsort(straight, kind="stable")
-    base_np = np.asarray(base)
     placed = np.zeros((m, n_times, dim), np.float32)
     mask = np.zeros(m, bool)
     offsets = np.zeros((m, dim))

@@ -322,7 +322,7 @@ def _stop_early(best_before: float, best_after: float, h_min: float, rtol: float
 
 def _task_result(state: TrainState) -> Any:
     """A finished task's parameters: the best evaluated ones if any was finite (a task
-    skipped by ``stop_when_clear`` evaluated none: its entry parameters)."""
+    skipped because its start was clear evaluated none: its entry parameters)."""
     return state.best_params if bool(jnp.isfinite(state.best_loss)) else state.params
 
 

@@ -9,6 +9,7 @@ import pytest
 from planners.problem import ControlProblem
 from planners.tsympocnet.config import TSympOCNetConfig
 from planners.tsympocnet.loss import tsympocnet_model
+from planners.tsympocnet.observers import HistoryRecorder
 from planners.tsympocnet.trainer import (
     StageData,
     Trainer,
@@ -355,9 +356,10 @@ def test_repair_stages_follow_the_last_stage_at_raised_eps_and_run_only_while_vi
     repair = tasks[2:]
     # a violated start (the straight lines): the first repair runs until clear
     init = tr.model.init(jax.random.PRNGKey(0))
-    rec = []
+    history = HistoryRecorder()
     run_tasks({"main": tr}, repair, key=jax.random.PRNGKey(1), init_params=init,
-              observers=[_EntryLog(rec)])
+              observers=[history])
+    rec = history.entries
     first = [h for h in rec if h["stage"] == 2]
     assert first[0]["step"] > 0 and first[0]["eps"] == pytest.approx(eps_last * 10)
     assert not any(_clear(h) for h in first[:-1])
@@ -369,28 +371,13 @@ def test_repair_stages_follow_the_last_stage_at_raised_eps_and_run_only_while_vi
     free = ControlProblem.from_scenario(_free_scenario())
     tr_free = Trainer(tsympocnet_model(free, cfg), free, cfg)
     init = tr_free.model.init(jax.random.PRNGKey(0))
-    rec = []
+    history = HistoryRecorder()
     params, _ = run_tasks({"main": tr_free}, repair, key=jax.random.PRNGKey(1),
-                          init_params=init, observers=[_EntryLog(rec)])
+                          init_params=init, observers=[history])
+    rec = history.entries
     assert [(h["stage"], h["step"], h["stopped_early"]) for h in rec] == [
         (2, 0, True), (3, 0, True)]
     _assert_same_params(params, init)
-
-
-class _EntryLog:
-    """An observer that keeps each chunk's history entry."""
-
-    def __init__(self, entries):
-        self.entries = entries
-
-    def start(self, run):
-        pass
-
-    def on_chunk(self, chunk):
-        self.entries.append(chunk.entry)
-
-    def close(self):
-        pass
 
 
 def test_a_repair_step_is_the_adam_step_scaled_by_repair_lr_scale():
